@@ -1,0 +1,388 @@
+"""The ``lfa-sim`` command.
+
+Every number on the command line is in SI units (N, m, m/s, Pa, kg); every
+number printed carries its unit, in the text and in the JSON keys.
+Bad input ends with a one-line error and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from . import __version__, scene
+from .errors import LfaSimError, ParameterError, UsageError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other bad input
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _number_list(text: str, name: str) -> list[float]:
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if item:
+            out.append(scene.validate(name, item))
+    if not out:
+        raise ParameterError(name, text, "a comma-separated list of numbers")
+    return out
+
+
+def _range(text: str, name: str, default: tuple[float, float]) -> tuple[float, float]:
+    if text is None:
+        return default
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise ParameterError(name, text, "LOW:HIGH, e.g. 1e-7:1e-3")
+    lo_v, hi_v = scene.validate(name, lo), scene.validate(name, hi)
+    if not lo_v < hi_v:
+        raise ParameterError(name, text, "LOW < HIGH")
+    return lo_v, hi_v
+
+
+def _grid(text: str) -> tuple[int, int]:
+    a, sep, b = text.lower().partition("x")
+    try:
+        nv, nf = int(a), int(b) if sep else int(a)
+    except ValueError:
+        raise ParameterError("--points", text, "NVxNF, e.g. 400x300, each from 2 to 4000") from None
+    if not (2 <= nv <= 4000 and 2 <= nf <= 4000):
+        raise ParameterError("--points", text, "NVxNF, each from 2 to 4000")
+    return nv, nf
+
+
+def _overrides(assignments) -> dict:
+    out = {}
+    for text in assignments or []:
+        name, value = scene.parse_assignment(text)
+        if name not in scene.MODEL_FIELDS:
+            raise ParameterError(name, value, "a model parameter for --set: " + ", ".join(scene.MODEL_FIELDS))
+        out[name] = value
+    return out
+
+
+def _params(args):
+    return scene.make_parameters(_overrides(args.set))
+
+
+def _emit(args, payload: dict, text: str) -> None:
+    if args.json:
+        print(json.dumps(payload, indent=2, allow_nan=False, default=_json_default))
+    else:
+        print(text)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def _add_common(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="change a model parameter from Table I, SI units; repeatable "
+        "(names: " + ", ".join(scene.MODEL_FIELDS) + ")",
+    )
+    if json_flag:
+        p.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+
+# ----------------------------------------------------------------------------
+# steady
+# ----------------------------------------------------------------------------
+def cmd_steady(args) -> int:
+    from .physics import stability, steady
+
+    p = _params(args)
+    fn = scene.validate("normal_force", args.normal_force)
+    vs = scene.validate("drive_speed", args.drive_speed)
+    st = steady.steady_state(p, fn, vs)
+    lam = stability.eigenvalues(p, fn, vs)
+    stable = bool(stability.is_stable(p, fn, vs))
+    depth = float(st.penetration_depth)
+    warnings = scene.domain_warnings(p, depth)
+    payload = {
+        "normal_force_N": fn,
+        "drive_speed_m_s": vs,
+        "penetration_depth_m": depth,
+        "minimum_depth_z0_m": float(p.z0),
+        "friction_force_N": float(st.friction_force),
+        "spring_extension_m": float(st.spring_extension),
+        "dF_dv_N_s_per_m": float(st.dF_dv),
+        "regime": "velocity-weakening" if st.dF_dv < 0 else "velocity-strengthening",
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
+        "eigenvalue_units": "1/s",
+        "stable": stable,
+        "in_domain": not warnings,
+        "warnings": warnings,
+        "parameters": p.as_dict(),
+    }
+    lines = [
+        f"steady sliding at F_n = {fn:.4g} N, v_s = {vs:.4g} m/s",
+        f"  penetration depth   {depth:.4g} m   (z0 = {float(p.z0):.3g} m)",
+        f"  friction force      {float(st.friction_force):.4g} N",
+        f"  dF_f/dv_s           {float(st.dF_dv):.4g} N s/m   ({payload['regime']})",
+        "  eigenvalues (1/s)   " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}i" for z in lam),
+        f"  steady sliding is   {'STABLE' if stable else 'UNSTABLE (stick-slip expected)'}",
+    ]
+    lines += [f"  warning: {w}" for w in warnings]
+    _emit(args, payload, "\n".join(lines))
+    return 0
+
+
+# ----------------------------------------------------------------------------
+# stability-boundary
+# ----------------------------------------------------------------------------
+def cmd_boundary(args) -> int:
+    from .physics import stability, steady
+
+    p = _params(args)
+    speeds = _number_list(args.drive_speed, "drive_speed")
+    frange = _range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
+    force, at_lower = stability.stability_boundary(p, speeds, frange, rtol=args.rtol)
+    rows = []
+    for v, f, low in zip(speeds, force, at_lower):
+        row = {
+            "drive_speed_m_s": v,
+            "normal_force_N": None if np.isnan(f) else float(f),
+            "at_lower_limit": bool(low),
+            "warnings": [],
+        }
+        if not np.isnan(f):
+            z = float(steady.steady_depth(p, f, v))
+            row["penetration_depth_m"] = z
+            row["warnings"] = scene.domain_warnings(p, z)
+        rows.append(row)
+    lines = [
+        f"lowest unstable F_n in {frange[0]:.3g}-{frange[1]:.3g} N (relative precision {args.rtol:g})",
+        f"  {'v_s (m/s)':>12}  {'F_n (N)':>12}",
+    ]
+    for r in rows:
+        f = r["normal_force_N"]
+        txt = "stable over the whole range" if f is None else f"{f:.7g}"
+        if r["at_lower_limit"]:
+            txt += "  (unstable already at the lower limit)"
+        if r["warnings"]:
+            txt += "  (outside the model's domain: depth)"
+        lines.append(f"  {r['drive_speed_m_s']:>12.4g}  {txt}")
+    _emit(args, rows, "\n".join(lines))
+    return 0
+
+
+# ----------------------------------------------------------------------------
+# stability-map
+# ----------------------------------------------------------------------------
+def _parse_family(text: str | None):
+    if not text:
+        return None, [None]
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or name not in scene.MODEL_FIELDS:
+        raise ParameterError(
+            "--family", text, "NAME=V1,V2,... with NAME one of " + ", ".join(scene.MODEL_FIELDS)
+        )
+    return name, _number_list(values, name)
+
+
+def cmd_map(args) -> int:
+    from .physics import stability
+
+    base = _params(args)
+    vrange = _range(args.drive_speed_range, "drive_speed", (1e-8, 1e-3))
+    frange = _range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
+    nv, nf = _grid(args.points)
+    fam_name, fam_values = _parse_family(args.family)
+    out = args.out
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".png", ".csv", ".svg", ".pdf"):
+        raise ParameterError("--out", out, "a file name ending in .png, .svg, .pdf or .csv")
+    v = np.geomspace(*vrange, nv)
+    f = np.geomspace(*frange, nf)
+    maps = []
+    t0 = time.perf_counter()
+    for val in fam_values:
+        p = base if val is None else base.with_(**{fam_name: val})
+        maps.append((val, stability.stability_map(p, v, f)))
+    elapsed = time.perf_counter() - t0
+    if ext == ".csv":
+        _write_map_csv(out, fam_name, maps)
+    else:
+        from .plots import plot_stability_map
+
+        plot_stability_map(out, base, maps, fam_name)
+    n = nv * nf * len(maps)
+    payload = {
+        "out": out,
+        "points": n,
+        "seconds": elapsed,
+        "family": fam_name,
+        "family_values": [x for x in fam_values if x is not None],
+        "unstable_fraction": [float((~m.stable).mean()) for _, m in maps],
+    }
+    text = f"wrote {out}: {n:,} points evaluated in {elapsed:.3f} s"
+    for val, m in maps:
+        label = "Table I" if val is None else f"{fam_name} = {val:g}"
+        text += f"\n  {label}: unstable on {100 * (~m.stable).mean():.1f}% of the map"
+    _emit(args, payload, text)
+    return 0
+
+
+def _write_map_csv(path, fam_name, maps) -> None:
+    cols = [
+        "drive_speed_m_s",
+        "normal_force_N",
+        "stable",
+        "velocity_strengthening",
+        "hurwitz_margin",
+        "penetration_depth_m",
+        "in_domain",
+    ]
+    if fam_name:
+        cols = [fam_name] + cols
+    blocks = []
+    for val, m in maps:
+        F, V = np.meshgrid(m.normal_force, m.drive_speed, indexing="ij")
+        data = [
+            V.ravel(),
+            F.ravel(),
+            m.stable.ravel().astype(int),
+            m.velocity_strengthening.ravel().astype(int),
+            m.margin.ravel(),
+            m.penetration_depth.ravel(),
+            m.in_domain.ravel().astype(int),
+        ]
+        if fam_name:
+            data = [np.full(V.size, val)] + data
+        blocks.append(np.column_stack(data))
+    np.savetxt(path, np.vstack(blocks), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+
+
+# ----------------------------------------------------------------------------
+# figures
+# ----------------------------------------------------------------------------
+def cmd_figures(args) -> int:
+    from .plots import paper_figures
+
+    os.makedirs(args.out, exist_ok=True)
+    written = paper_figures(args.out, which=args.only)
+    _emit(args, {"written": written}, "\n".join(f"wrote {w}" for w in written))
+    return 0
+
+
+# ----------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(
+        prog="lfa-sim",
+        description="A virtual lateral force apparatus: a hard paraboloid tip ploughing a "
+        "viscoplastic polymer film. All inputs and outputs are SI (N, m, m/s, Pa, kg, s).",
+    )
+    ap.add_argument("--version", action="version", version=f"lfa-sim {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    s = sub.add_parser(
+        "steady",
+        help="steady sliding and its linear stability at one operating point",
+        description="Steady sliding (Eqs. 27-29) and the eigenvalues of the Jacobian of "
+        "Eq. (26) at one operating point.",
+    )
+    s.add_argument(
+        "--normal-force",
+        default=7.2e-3,
+        metavar="N",
+        help="normal force F_n in N, 400e-9 to 0.15 (default 7.2e-3)",
+    )
+    s.add_argument(
+        "--drive-speed", default=28e-6, metavar="M_S", help="drive speed v_s in m/s, > 0 (default 28e-6)"
+    )
+    _add_common(s)
+    s.set_defaults(func=cmd_steady)
+
+    b = sub.add_parser(
+        "stability-boundary",
+        help="lowest unstable normal force per drive speed",
+        description="For each drive speed, the lowest F_n in the force range at which "
+        "steady sliding is linearly unstable, refined by bisection.",
+    )
+    b.add_argument(
+        "--drive-speed",
+        required=True,
+        metavar="V1,V2,...",
+        help="comma-separated drive speeds in m/s, e.g. 1e-6,1e-5,2.8e-5",
+    )
+    b.add_argument(
+        "--normal-force-range",
+        metavar="LOW:HIGH",
+        help="force range in N (default 4e-7:0.15, the LFA's range)",
+    )
+    b.add_argument("--rtol", type=float, default=1e-6, help="relative precision of F_n (default 1e-6)")
+    _add_common(b)
+    b.set_defaults(func=cmd_boundary)
+
+    m = sub.add_parser(
+        "stability-map",
+        help="(v_s, F_n) map of linear stability, as in Fig. 8",
+        description="Evaluate linear stability on a log grid of drive speeds and normal "
+        "forces; mark where dF_f/dv_s > 0; draw boundaries for a parameter family.",
+    )
+    m.add_argument("--drive-speed-range", metavar="LOW:HIGH", help="m/s (default 1e-8:1e-3)")
+    m.add_argument("--normal-force-range", metavar="LOW:HIGH", help="N (default 4e-7:0.15)")
+    m.add_argument(
+        "--points", default="400x300", metavar="NVxNF", help="grid size, speeds x forces (default 400x300)"
+    )
+    m.add_argument(
+        "--family",
+        metavar="NAME=V1,V2,...",
+        help="draw one boundary per value of a model parameter, e.g. k_l=8,137,1000",
+    )
+    m.add_argument("--out", required=True, help="output file: .png/.svg/.pdf picture or .csv table")
+    _add_common(m)
+    m.set_defaults(func=cmd_map)
+
+    f = sub.add_parser(
+        "figures",
+        help="regenerate the paper's figures into a folder",
+        description="Regenerate Figs. 7 and 8(a-d) of the paper (and the trajectory "
+        "figures, where available) as PNG files.",
+    )
+    f.add_argument("--out", default="docs", help="output folder (default docs)")
+    f.add_argument("--only", action="append", help="only these figures (e.g. fig7, fig8a)")
+    f.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    f.set_defaults(func=cmd_figures)
+    return ap
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return EXIT_USAGE
+        return args.func(args)
+    except LfaSimError as exc:
+        print(f"lfa-sim: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("lfa-sim: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"lfa-sim: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

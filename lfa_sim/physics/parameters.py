@@ -1,0 +1,108 @@
+"""Model parameters of the ploughing contact, as plain data in SI units.
+
+The container holds no validation: values enter through :mod:`lfa_sim.scene`,
+which checks them.  Fields may be floats or numpy arrays; every physics
+function broadcasts over them, so a parameter family is one call.
+
+The compiled kernels take the same numbers packed into a flat float64 vector
+(:func:`kernel_vector`); the ``I_*`` constants name its slots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+# Slots of the kernel parameter vector.
+I_C = 0  # ratio tau_eff / sigma_x (1)
+I_L = 1  # strain-rate length (m)
+I_ETA = 2  # viscosity (Pa s)
+I_SIGMA0 = 3  # yield stress (Pa)
+I_M = 4  # moving mass (kg)
+I_R = 5  # tip radius (m)
+I_KL = 6  # lateral spring constant (N/m)
+I_Z0 = 7  # minimum sliding depth, Eq. (13) (m)
+I_VS = 8  # drive speed (m/s)
+I_FN = 9  # normal force (N)
+I_VC = 10  # crossover speed of the regularised Bingham law (m/s)
+I_LAW = 11  # constitutive law code, see lfa_sim.physics.material
+N_KERNEL = 12
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """Material, geometry and loading-spring parameters (Table I and extensions).
+
+    Attributes
+    ----------
+    c : ratio of the effective shear stress to the ploughing stress,
+        ``tau_eff = c * sigma_x`` (dimensionless).
+    L : length converting sliding speed into strain rate, ``eps_dot = x_dot / L`` (m).
+    eta : viscosity of the Bingham medium (Pa s).
+    sigma0 : yield stress (Pa).
+    m : moving mass of the probe (kg).
+    E_star : reduced elastic modulus (Pa).
+    k_l : lateral (driving) spring constant (N/m).
+    R : tip radius of the paraboloid (m).
+    z0_factor : prefactor of Eq. (13); the paper prints 1/2 (dimensionless).
+    film_thickness : thickness of the polymer film (m); a depth beyond it
+        leaves the model's domain.
+    crossover_speed : sliding speed ``v_c`` of the regularised Bingham law,
+        Eq. (24), at which its arctan argument reaches pi/2, so that the
+        yield part of the stress is ``(2/pi) arctan(pi/2) = 0.64`` of sigma0;
+        the paper's ``L pi / (2 eta c_sigma)`` (m/s).
+    """
+
+    c: float = 1.0
+    L: float = 1e-6
+    eta: float = 20e6
+    sigma0: float = 70e6
+    m: float = 1e-4
+    E_star: float = 4e9
+    k_l: float = 137.0
+    R: float = 4e-6
+    z0_factor: float = 0.5
+    film_thickness: float = 20e-6
+    crossover_speed: float = 1e-11
+
+    @property
+    def z0(self):
+        """Minimum sliding depth of Eq. (13) (m)."""
+        return minimum_depth(self.sigma0, self.R, self.E_star, self.z0_factor)
+
+    def with_(self, **changes) -> Parameters:
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def minimum_depth(sigma0, R, E_star, factor=0.5):
+    """Eq. (13): ``z0 = factor * pi^2 sigma0^2 R / (4 E*^2)`` (m).
+
+    Without the factor this is the Hertz depth at which the maximum contact
+    pressure reaches ``sigma0``; the paper prints ``factor = 1/2``.
+    """
+    return factor * np.pi**2 * sigma0**2 * R / (4.0 * E_star**2)
+
+
+def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: int) -> np.ndarray:
+    """Pack scalar parameters and an operating point for the compiled kernels."""
+    v = np.empty(N_KERNEL)
+    v[I_C] = p.c
+    v[I_L] = p.L
+    v[I_ETA] = p.eta
+    v[I_SIGMA0] = p.sigma0
+    v[I_M] = p.m
+    v[I_R] = p.R
+    v[I_KL] = p.k_l
+    v[I_Z0] = float(p.z0)
+    v[I_VS] = drive_speed
+    v[I_FN] = normal_force
+    v[I_VC] = p.crossover_speed
+    v[I_LAW] = law
+    if not np.all(np.isfinite(v)):
+        raise ValueError("kernel parameters must be finite")
+    return v

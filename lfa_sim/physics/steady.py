@@ -1,0 +1,85 @@
+"""Steady sliding in closed form, Eqs. (27)-(29).
+
+Steady sliding is the critical point of Eq. (26) (and of Eq. 25, which has
+the same one): ``x_dot = v_s``, ``z_dot = 0``, with the Bingham law of
+Eq. (23).  Everything broadcasts over arrays of ``normal_force``,
+``drive_speed`` and the fields of :class:`~lfa_sim.physics.parameters.Parameters`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contact import friction_area, lateral_area, normal_area
+from .parameters import Parameters
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Steady sliding at one or many operating points (arrays broadcast).
+
+    Attributes
+    ----------
+    penetration_depth : ``x3^c`` of Eq. (27) (m).
+    friction_force : ``F_f = -k_l x1^c`` of Eq. (28) (N).
+    spring_extension : ``x1^c = -F_f / k_l`` (m).
+    dF_dv : ``dF_f / dv_s`` of Eq. (29) (N s/m); negative is velocity weakening.
+    stress : ploughing stress ``sigma0 + eta v_s / L`` (Pa).
+    """
+
+    penetration_depth: np.ndarray
+    friction_force: np.ndarray
+    spring_extension: np.ndarray
+    dF_dv: np.ndarray
+    stress: np.ndarray
+
+
+def steady_depth(p: Parameters, normal_force, drive_speed):
+    """Eq. (27): ``x3^c = (F_n / 2 pi R + z0 eta v_s / L) / (sigma0 + eta v_s / L)`` (m)."""
+    visc = p.eta * drive_speed / p.L
+    return (normal_force / (2.0 * np.pi * p.R) + p.z0 * visc) / (p.sigma0 + visc)
+
+
+def steady_state(p: Parameters, normal_force, drive_speed) -> SteadyState:
+    """Steady sliding at drive speed ``v_s > 0`` under normal force ``F_n``."""
+    normal_force = np.asarray(normal_force, dtype=float)
+    drive_speed = np.asarray(drive_speed, dtype=float)
+    z = steady_depth(p, normal_force, drive_speed)
+    s = p.sigma0 + p.eta * drive_speed / p.L
+    force = s * friction_area(z, p.R, p.c)
+    # Eq. (29), written with N/S = x3^c.
+    rate = p.eta / p.L
+    root2R = np.sqrt(2.0 * p.R)
+    dF_dv = (
+        2.0 * np.pi * p.R * p.c * p.z0 * rate
+        + 2.0 * root2R * p.z0 * rate * np.sqrt(z)
+        - (2.0 / 3.0) * root2R * rate * z**1.5
+    )
+    return SteadyState(
+        penetration_depth=z,
+        friction_force=force,
+        spring_extension=-force / p.k_l,
+        dF_dv=dF_dv,
+        stress=s,
+    )
+
+
+def friction_force_eq28(p: Parameters, normal_force, drive_speed):
+    """Eq. (28) as printed, for cross-checking :func:`steady_state` (N)."""
+    visc = p.eta * drive_speed / p.L
+    n = normal_force / (2.0 * np.pi * p.R) + p.z0 * visc
+    return (4.0 / 3.0) * np.sqrt(2.0 * p.R) * n**1.5 / np.sqrt(p.sigma0 + visc) + p.c * (
+        normal_force + 2.0 * np.pi * p.R * p.z0 * visc
+    )
+
+
+__all__ = [
+    "SteadyState",
+    "steady_state",
+    "steady_depth",
+    "friction_force_eq28",
+    "lateral_area",
+    "normal_area",
+]

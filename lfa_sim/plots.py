@@ -1,0 +1,140 @@
+"""Pictures: stability maps (Fig. 8) and steady friction curves (Fig. 7).
+
+matplotlib is an optional extra (``pip install 'lfa-sim[plot]'``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .errors import LfaSimError
+from .physics.parameters import Parameters
+
+UM_S = 1e6  # m/s -> um/s for axis labels
+MN = 1e3  # N -> mN
+
+
+def _plt():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise LfaSimError("pictures need matplotlib: pip install 'lfa-sim[plot]'") from None
+    return plt
+
+
+def _draw_map(ax, base: Parameters, maps, fam_name):
+    """Shade the base map, draw the stability boundary of each family member."""
+    from matplotlib.colors import ListedColormap
+
+    val0, m0 = maps[0]
+    V = m0.drive_speed * UM_S
+    F = m0.normal_force * MN
+    ax.pcolormesh(
+        V,
+        F,
+        (~m0.stable).astype(float),
+        cmap=ListedColormap(["white", "#f6c9b5"]),
+        shading="nearest",
+        vmin=0,
+        vmax=1,
+        rasterized=True,
+    )
+    if np.any(m0.dF_dv > 0):
+        ax.contourf(V, F, m0.dF_dv, levels=[0.0, np.inf], colors=["#d9d9d9"], alpha=0.6)
+    ax.contour(V, F, m0.in_domain.astype(float), levels=[0.5], colors="k", linestyles=":", linewidths=0.8)
+    colors = ["#1b4f9c", "#c0392b", "#27ae60", "#8e44ad", "#d35400", "#16a085"]
+    for i, (val, m) in enumerate(maps):
+        label = "Table I" if val is None else f"{fam_name} = {val:g}"
+        if i == 0 and val is not None:
+            label += " (Table I)" if val == getattr(base, fam_name) else " (shaded)"
+        ax.contour(V, F, m.margin, levels=[0.0], colors=[colors[i % len(colors)]], linewidths=1.8)
+        ax.plot([], [], color=colors[i % len(colors)], lw=1.8, label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("drive speed $v_s$ (µm/s)")
+    ax.set_ylabel("normal force $F_n$ (mN)")
+    ax.fill_between([], [], color="#f6c9b5", label="unstable (base)")
+    ax.fill_between([], [], color="#d9d9d9", label=r"$\partial F_f/\partial v_s > 0$ (base)")
+    ax.plot([], [], "k:", lw=0.8, label="depth = film or R")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+
+
+def plot_stability_map(path: str, base: Parameters, maps, fam_name, title: str | None = None):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
+    _draw_map(ax, base, maps, fam_name)
+    ax.set_title(title or "linear stability of steady sliding, Eq. (26)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+FIG8_FAMILIES = {
+    "fig8a": ("R", [2e-6, 4e-6, 8e-6, 16e-6], "(a) influence of the tip radius R (m)"),
+    "fig8b": ("k_l", [8.0, 137.0, 1000.0], "(b) influence of the spring constant k_l (N/m)"),
+    "fig8c": ("sigma0", [35e6, 70e6, 140e6], "(c) influence of the yield stress σ0 (Pa)"),
+    "fig8d": ("eta", [10e6, 20e6, 40e6], "(d) influence of the viscosity η (Pa s)"),
+}
+
+
+def fig7(path: str, p: Parameters | None = None):
+    """Steady friction force against drive speed for several loads, Eq. (28)."""
+    from .physics.steady import steady_state
+
+    p = p or Parameters()
+    plt = _plt()
+    v = np.geomspace(1e-9, 1e-2, 600)
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=120)
+    for fn in (0.5e-3, 1e-3, 2e-3, 4e-3, 7.2e-3, 15e-3):
+        st = steady_state(p, fn, v)
+        (line,) = ax.plot(v * UM_S, st.friction_force * MN, label=f"$F_n$ = {fn * MN:g} mN")
+        weak = st.dF_dv < 0
+        ax.plot(v[weak] * UM_S, st.friction_force[weak] * MN, color=line.get_color(), lw=3.5, alpha=0.35)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("drive speed $v_s$ (µm/s)")
+    ax.set_ylabel("steady friction force $F_f$ (mN)")
+    ax.set_title("Fig. 7: steady sliding, Eq. (28); thick: velocity weakening", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="major", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def fig8(path: str, key: str, p: Parameters | None = None, points=(300, 240)):
+    from .physics.stability import NORMAL_FORCE_RANGE, stability_map
+
+    p = p or Parameters()
+    name, values, title = FIG8_FAMILIES[key]
+    v = np.geomspace(1e-8, 1e-3, points[0])
+    f = np.geomspace(*NORMAL_FORCE_RANGE, points[1])
+    # The Table I member comes first: it is the shaded one.
+    base_value = getattr(p, name)
+    values = [base_value] + [x for x in values if x != base_value]
+    maps = [(val, stability_map(p.with_(**{name: val}), v, f)) for val in values]
+    return plot_stability_map(path, p, maps, name, title=f"Fig. 8{title}")
+
+
+def paper_figures(folder: str, which=None):
+    jobs = {"fig7": lambda path: fig7(path)}
+    for key in FIG8_FAMILIES:
+        jobs[key] = lambda path, key=key: fig8(path, key)
+    unknown = set(which or []) - set(jobs)
+    if unknown:
+        raise LfaSimError(f"unknown figure(s) {sorted(unknown)}: expected some of {sorted(jobs)}")
+    written = []
+    for key, job in jobs.items():
+        if which and key not in which:
+            continue
+        path = os.path.join(folder, f"{key}.png")
+        job(path)
+        written.append(path)
+    return written

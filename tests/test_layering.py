@@ -1,0 +1,60 @@
+"""The rooms of DESIGN.md: what each folder may import."""
+
+import ast
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+FORBIDDEN = {
+    "lfa_sim/physics": {
+        "zmq",
+        "h5py",
+        "msgpack",
+        "matplotlib",
+        "lfa_sim.instrument",
+        "lfa_sim.server",
+        "lfa_sim.engine",
+        "lfa_sim.device",
+        "lfa_sim.recording",
+        "lfa_sim.cli",
+    },
+    "lfa_sim/numerics": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.instrument", "lfa_sim.server"},
+    "lfa_sim/instrument": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server"},
+    "drivers": {"lfa_sim"},
+    "protocols": {"lfa_sim", "zmq"},
+    "scripts": {"lfa_sim"},
+}
+
+
+def imports_of(path: pathlib.Path):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    pkg = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                yield ".".join(base + ([node.module] if node.module else []))
+            else:
+                yield node.module
+
+
+@pytest.mark.parametrize("room", sorted(FORBIDDEN))
+def test_room_imports(room):
+    bad = []
+    for path in (ROOT / room).rglob("*.py"):
+        for name in imports_of(path):
+            for forbidden in FORBIDDEN[room]:
+                if name == forbidden or name.startswith(forbidden + "."):
+                    bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not bad, bad
+
+
+def test_physics_has_no_wall_clock():
+    for path in (ROOT / "lfa_sim/physics").rglob("*.py"):
+        names = set(imports_of(path))
+        assert "time" not in names and "datetime" not in names, path
