@@ -1,0 +1,191 @@
+"""DOPRI5 for the quasistatic tier, with Bingham stick and slip located as events.
+
+The quasistatic tier is not stiff (its rates are those of the spring and of
+the depth relaxation), so an explicit 5(4) pair with Shampine's quartic dense
+output is the cheap choice.  With the Bingham law the right-hand side has a
+kink where the tip sticks or slips; each mode is integrated with its own
+smooth right-hand side and the switch is an event, found on the dense output
+and stepped onto exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..physics.material import ARCTAN
+from ..physics.parameters import I_LAW
+from .kernels import (
+    MODE_AUTO,
+    MODE_BACKWARD,
+    MODE_FORWARD,
+    MODE_STICK,
+    QUASISTATIC,
+    rhs,
+    slip_speed_signed,
+    stick_margin,
+)
+from .rodas import MAX_STEPS, NOT_FINITE, OK, S_REJECTED, S_RHS, S_STEPS, STEP_TOO_SMALL, error_norm
+from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
+
+S_EVENTS = 3  # reuses the Jacobian slot of the stats array: events located
+
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@jit
+def initial_mode(y, p):
+    """Mode of the quasistatic tier at state ``y``."""
+    if p[I_LAW] == ARCTAN:
+        return MODE_AUTO
+    if stick_margin(y, p) <= 0.0:
+        return MODE_STICK
+    return MODE_FORWARD if y[0] < 0.0 else MODE_BACKWARD
+
+
+@jit
+def event_value(y, p, mode):
+    """Crosses zero (from below) where the current mode ends."""
+    if mode == MODE_STICK:
+        return stick_margin(y, p)
+    if mode == MODE_AUTO:
+        return -1.0
+    return -slip_speed_signed(y, p, mode)
+
+
+@jit
+def dense(y0, K, h, theta, out):
+    t1 = theta
+    t2 = t1 * theta
+    t3 = t2 * theta
+    t4 = t3 * theta
+    for i in range(y0.size):
+        acc = 0.0
+        for s in range(7):
+            acc += K[s, i] * (
+                DOPRI_P[s, 0] * t1 + DOPRI_P[s, 1] * t2 + DOPRI_P[s, 2] * t3 + DOPRI_P[s, 3] * t4
+            )
+        out[i] = y0[i] + h * acc
+
+
+@jit
+def _step(mode, t, y, f0, h, p, K, ynew, u):
+    n = y.size
+    for i in range(n):
+        K[0, i] = f0[i]
+    for s in range(1, 7):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += DOPRI_A[s, j] * K[j, i]
+            u[i] = y[i] + h * acc
+        rhs(QUASISTATIC, mode, t + DOPRI_C[s] * h, u, p, K[s])
+    for i in range(n):
+        ynew[i] = u[i]  # stage 7 is evaluated at the fifth-order solution (FSAL)
+
+
+@jit
+def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode):
+    """Advance the augmented quasistatic state from ``t0`` to ``t1``.
+
+    Returns ``(status, next_h, next_k_out, mode)``; ``mode`` carries the
+    stick/slip state across calls.
+    """
+    n = y.size
+    f0 = np.empty(n)
+    K = np.empty((7, n))
+    ynew = np.empty(n)
+    u = np.empty(n)
+    tmp = np.empty(n)
+    err = np.empty(n)
+    t = t0
+    while k_out < t_out.size and t_out[k_out] <= t0:
+        if t_out[k_out] == t0:
+            y_out[k_out, :] = y
+        k_out += 1
+    if mode == MODE_AUTO and p[I_LAW] != ARCTAN:
+        mode = initial_mode(y, p)
+    rhs(QUASISTATIC, mode, t, y, p, f0)
+    stats[S_RHS] += 1
+    if t1 <= t0:
+        return OK, h, k_out, mode
+    h = min(h, hmax, t1 - t0)
+    steps = 0
+    while t < t1:
+        if steps >= max_steps:
+            return MAX_STEPS, h, k_out, mode
+        if h <= 1e-14 * max(abs(t), 1e-30):
+            return STEP_TOO_SMALL, h, k_out, mode
+        last = False
+        if t + 1.01 * h >= t1:
+            h = t1 - t
+            last = True
+        _step(mode, t, y, f0, h, p, K, ynew, u)
+        stats[S_RHS] += 6
+        steps += 1
+        stats[S_STEPS] += 1
+        for i in range(n):
+            acc = 0.0
+            for s in range(7):
+                acc += DOPRI_E[s] * K[s, i]
+            err[i] = h * acc
+        e = error_norm(err, y, ynew, rtol, atol, n_ctrl)
+        if not math.isfinite(e) or e > 1.0:
+            stats[S_REJECTED] += 1
+            h *= 0.2 if not math.isfinite(e) else max(0.2, 0.9 * e**-0.2)
+            continue
+        # event: does the current mode end inside this step?
+        g1 = event_value(ynew, p, mode)
+        switched = False
+        if g1 > 0.0 and mode != MODE_AUTO:
+            g0 = event_value(y, p, mode)
+            lo = 0.0
+            hi = 1.0
+            # bisection on the dense output (robust; ~50 halvings reach round-off)
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                dense(y, K, h, mid, tmp)
+                gm = event_value(tmp, p, mode)
+                if gm > 0.0:
+                    hi = mid
+                else:
+                    lo = mid
+                if hi - lo < 1e-15:
+                    break
+            he = hi * h
+            # step exactly onto the event from the start of the step
+            _step(mode, t, y, f0, he, p, K, ynew, u)
+            stats[S_RHS] += 6
+            h_used = he
+            last = False
+            switched = True
+            stats[S_EVENTS] += 1
+        else:
+            h_used = h
+        tn = t1 if last else t + h_used
+        while k_out < t_out.size and t_out[k_out] <= tn:
+            dense(y, K, h_used, (t_out[k_out] - t) / h_used, tmp)
+            for i in range(n):
+                y_out[k_out, i] = tmp[i]
+            k_out += 1
+        for i in range(n):
+            y[i] = ynew[i]
+            if not math.isfinite(y[i]):
+                return NOT_FINITE, h, k_out, mode
+        t = tn
+        if switched:
+            if mode == MODE_STICK:
+                mode = MODE_FORWARD if y[0] < 0.0 else MODE_BACKWARD
+            else:
+                mode = MODE_STICK
+            rhs(QUASISTATIC, mode, t, y, p, f0)
+            stats[S_RHS] += 1
+            h = max(h_used, 1e-6 * h)
+        else:
+            for i in range(n):
+                f0[i] = K[6, i]
+            fac = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e**-0.2))
+            h = min(h * fac, hmax)
+    return OK, h, k_out, mode

@@ -1,0 +1,143 @@
+"""The tiers behind one compiled interface, with the energy quadratures appended.
+
+A tier's state ``y`` of size ``n`` (4, 3 or 2) is augmented by two
+quadratures that integrate the power balance of Eqs. (2)-(3):
+
+* ``W``: work done by the drive, ``W' = F_l v_s`` (J);
+* ``D``: energy dissipated in the substrate, ``D' = F_f x_dot`` (J).
+
+so that ``W - D - (change of spring and kinetic energy)`` is a residual that
+measures the integration error on every run.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..physics.contact import friction_area_k, friction_area_slope_k
+from ..physics.material import stress, stress_slope
+from ..physics.parameters import I_ETA, I_KL, I_L, I_M, I_SIGMA0, I_VS
+from ..physics.systems import (
+    Z_FLOOR,
+    depth_rate,
+    full_jac,
+    full_rhs,
+    quasistatic_jac,
+    quasistatic_speed,
+    reduced_jac,
+    reduced_rhs,
+)
+
+FULL = 0
+REDUCED = 1
+QUASISTATIC = 2
+TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC}
+TIER_NAMES = {v: k for k, v in TIER_CODES.items()}
+SIZE = (4, 3, 2)
+
+# Modes of the quasistatic tier with the Bingham law (events switch them).
+MODE_AUTO = 2  # speed from the law's inverse, whatever it is
+MODE_STICK = 0
+MODE_FORWARD = 1
+MODE_BACKWARD = -1
+
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@jit
+def tier_size(tier):
+    if tier == FULL:
+        return 4
+    if tier == REDUCED:
+        return 3
+    return 2
+
+
+@jit
+def qs_speed_mode(x1, z, p, mode):
+    """Quasistatic sliding speed in a given mode (the slip branches unclipped)."""
+    if mode == MODE_AUTO:
+        return quasistatic_speed(x1, z, p)
+    if mode == MODE_STICK or z <= Z_FLOOR:
+        return 0.0 if z > Z_FLOOR else p[I_VS]
+    s = -p[I_KL] * x1 / friction_area_k(z, p)
+    visc = p[I_ETA] / p[I_L]
+    if mode == MODE_FORWARD:
+        return (s - p[I_SIGMA0]) / visc
+    return (s + p[I_SIGMA0]) / visc
+
+
+@jit
+def rhs(tier, mode, t, y, p, out):
+    """Right-hand side of the augmented system (state + W + D)."""
+    vs = p[I_VS]
+    if tier == FULL:
+        full_rhs(t, y, p, out)
+        v = y[1] + vs
+        out[4] = -p[I_KL] * y[0] * vs
+        out[5] = stress(v, p) * friction_area_k(y[2], p) * v
+    elif tier == REDUCED:
+        reduced_rhs(t, y, p, out)
+        v = y[1] + vs
+        out[3] = -p[I_KL] * y[0] * vs
+        out[4] = stress(v, p) * friction_area_k(y[2], p) * v
+    else:
+        v = qs_speed_mode(y[0], y[1], p, mode)
+        out[0] = v - vs
+        out[1] = depth_rate(v, y[1], p)
+        out[2] = -p[I_KL] * y[0] * vs
+        out[3] = -p[I_KL] * y[0] * v  # F_f x_dot = F_l x_dot by the force balance
+
+
+@jit
+def jac(tier, mode, t, y, p, out):
+    """Jacobian of the augmented system; quadrature columns are zero."""
+    n = out.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = 0.0
+    vs = p[I_VS]
+    if tier == FULL or tier == REDUCED:
+        if tier == FULL:
+            full_jac(t, y, p, out[:4, :4])
+            k = 4
+        else:
+            reduced_jac(t, y, p, out[:3, :3])
+            k = 3
+        v = y[1] + vs
+        z = y[2]
+        area = friction_area_k(z, p)
+        out[k, 0] = -p[I_KL] * vs
+        out[k + 1, 1] = (stress_slope(v, p) * v + stress(v, p)) * area
+        out[k + 1, 2] = stress(v, p) * v * friction_area_slope_k(z, p)
+    else:
+        quasistatic_jac(t, y, p, out[:2, :2])
+        out[2, 0] = -p[I_KL] * vs
+        # d(F_l v)/dy = v dF_l/dy + F_l dv/dy, with dv/dy = row 0 of the Jacobian
+        v = quasistatic_speed(y[0], y[1], p)
+        fl = -p[I_KL] * y[0]
+        out[3, 0] = -p[I_KL] * v + fl * out[0, 0]
+        out[3, 1] = fl * out[0, 1]
+
+
+@jit
+def mechanical_energy(tier, y, p):
+    """Spring plus kinetic energy of the x motion (J)."""
+    e = 0.5 * p[I_KL] * y[0] * y[0]
+    if tier != QUASISTATIC:
+        v = y[1] + p[I_VS]
+        e += 0.5 * p[I_M] * v * v
+    return e
+
+
+@jit
+def stick_margin(y, p):
+    """``|F_l| - sigma0 (A_rx + c A_rz)``: positive when Bingham stick must end (N)."""
+    return abs(p[I_KL] * y[0]) - p[I_SIGMA0] * friction_area_k(y[1], p)
+
+
+@jit
+def slip_speed_signed(y, p, mode):
+    """Slip speed along the mode's direction; crossing zero ends the slip (m/s)."""
+    v = qs_speed_mode(y[0], y[1], p, mode)
+    return v if mode == MODE_FORWARD else -v

@@ -1,0 +1,216 @@
+"""RODAS4: an L-stable Rosenbrock integrator with the analytic Jacobian, compiled.
+
+A stepper in the scipy sense: :func:`rodas_integrate` advances one segment
+``[t0, t1]`` with fixed parameters, writing the solution at the requested
+output times by cubic Hermite interpolation (order 3, the order of the
+embedded error estimate), and returns the state, the next step size and
+counters, so that the caller owns the loop (segments, parameter changes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kernels import jac, rhs
+from .tableaus import RODAS_A, RODAS_ALPHA, RODAS_C, RODAS_GAMMA
+
+OK = 0
+MAX_STEPS = 1
+STEP_TOO_SMALL = 2
+NOT_FINITE = 3
+SINGULAR = 4
+STATUS_TEXT = {
+    OK: "ok",
+    MAX_STEPS: "the step limit was reached",
+    STEP_TOO_SMALL: "the step size fell below the round-off limit",
+    NOT_FINITE: "the solution became non-finite",
+    SINGULAR: "the iteration matrix became singular",
+}
+
+# stats slots
+S_STEPS = 0
+S_REJECTED = 1
+S_RHS = 2
+S_JAC = 3
+N_STATS = 4
+
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@jit
+def lu_factor(a, piv):
+    """In-place LU with partial pivoting; False if singular."""
+    n = a.shape[0]
+    for k in range(n):
+        m = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                m = i
+        piv[k] = m
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if m != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[m, j]
+                a[m, j] = tmp
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@jit
+def lu_solve(a, piv, b):
+    n = a.shape[0]
+    # rows were swapped whole during factorisation: permute b first, then substitute
+    for k in range(n):
+        m = piv[k]
+        if m != k:
+            tmp = b[k]
+            b[k] = b[m]
+            b[m] = tmp
+    for k in range(n):
+        for i in range(k + 1, n):
+            b[i] -= a[i, k] * b[k]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= a[i, j] * b[j]
+        b[i] = s / a[i, i]
+
+
+@jit
+def hermite(y0, f0, y1, f1, h, theta, out):
+    t2 = theta * theta
+    t3 = t2 * theta
+    h00 = 2.0 * t3 - 3.0 * t2 + 1.0
+    h10 = t3 - 2.0 * t2 + theta
+    h01 = -2.0 * t3 + 3.0 * t2
+    h11 = t3 - t2
+    for i in range(y0.size):
+        out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i]
+
+
+@jit
+def error_norm(err, y0, y1, rtol, atol, n_ctrl):
+    s = 0.0
+    for i in range(n_ctrl):
+        sc = atol[i] + rtol * max(abs(y0[i]), abs(y1[i]))
+        e = err[i] / sc
+        s += e * e
+    return math.sqrt(s / n_ctrl)
+
+
+@jit
+def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats):
+    """Advance ``y`` (augmented state, modified in place) from ``t0`` to ``t1``.
+
+    Output times ``t_out[k]`` with ``k >= k_out`` and ``t_out[k] <= t1`` are
+    filled into ``y_out[k]``.  Only the first ``n_ctrl`` components enter the
+    error control (the quadratures follow).  Returns
+    ``(status, next_h, next_k_out)``.
+    """
+    n = y.size
+    f0 = np.empty(n)
+    f1 = np.empty(n)
+    ynew = np.empty(n)
+    u = np.empty(n)
+    fu = np.empty(n)
+    K = np.empty((6, n))
+    J = np.empty((n, n))
+    M = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    tmp = np.empty(n)
+    t = t0
+    while k_out < t_out.size and t_out[k_out] <= t0:
+        if t_out[k_out] == t0:
+            y_out[k_out, :] = y
+        k_out += 1
+    rhs(tier, 2, t, y, p, f0)
+    stats[S_RHS] += 1
+    if t1 <= t0:
+        return OK, h, k_out
+    h = min(h, hmax, t1 - t0)
+    steps = 0
+    reject_run = 0
+    while t < t1:
+        if steps >= max_steps:
+            return MAX_STEPS, h, k_out
+        if h <= 1e-14 * max(abs(t), 1e-30):
+            return STEP_TOO_SMALL, h, k_out
+        last = False
+        if t + h >= t1 or t + 1.01 * h >= t1:
+            h = t1 - t
+            last = True
+        jac(tier, 2, t, y, p, J)
+        stats[S_JAC] += 1
+        g = 1.0 / (RODAS_GAMMA * h)
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = -J[i, j]
+            M[i, i] += g
+        if not lu_factor(M, piv):
+            return SINGULAR, h, k_out
+        finite = True
+        for s in range(6):
+            if s == 0:
+                for i in range(n):
+                    fu[i] = f0[i]
+            else:
+                for i in range(n):
+                    acc = y[i]
+                    for j in range(s):
+                        acc += RODAS_A[s, j] * K[j, i]
+                    u[i] = acc
+                rhs(tier, 2, t + RODAS_ALPHA[s] * h, u, p, fu)
+                stats[S_RHS] += 1
+            for i in range(n):
+                acc = fu[i]
+                for j in range(s):
+                    acc += RODAS_C[s, j] * K[j, i] / h
+                tmp[i] = acc
+            lu_solve(M, piv, tmp)
+            for i in range(n):
+                K[s, i] = tmp[i]
+                if not math.isfinite(tmp[i]):
+                    finite = False
+        for i in range(n):
+            ynew[i] = u[i] + K[5, i]
+        steps += 1
+        stats[S_STEPS] += 1
+        err = error_norm(K[5], y, ynew, rtol, atol, n_ctrl) if finite else math.inf
+        if not math.isfinite(err) or err > 1.0:
+            stats[S_REJECTED] += 1
+            reject_run += 1
+            if reject_run > 50:
+                return NOT_FINITE, h, k_out
+            fac = 0.2 if not math.isfinite(err) else max(0.2, 0.9 * err**-0.25)
+            h *= fac
+            continue
+        reject_run = 0
+        rhs(tier, 2, t + h, ynew, p, f1)
+        stats[S_RHS] += 1
+        tn = t1 if last else t + h
+        while k_out < t_out.size and t_out[k_out] <= tn:
+            theta = (t_out[k_out] - t) / h
+            hermite(y, f0, ynew, f1, h, theta, tmp)
+            for i in range(n):
+                y_out[k_out, i] = tmp[i]
+            k_out += 1
+        for i in range(n):
+            y[i] = ynew[i]
+            f0[i] = f1[i]
+        t = tn
+        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.25))
+        h = min(h * fac, hmax)
+    return OK, h, k_out
