@@ -284,6 +284,157 @@ def cmd_figures(args) -> int:
 
 
 # ----------------------------------------------------------------------------
+# simulate / explain
+# ----------------------------------------------------------------------------
+def _operating_point(args):
+    fn = scene.validate("normal_force", args.normal_force)
+    vs = scene.validate("drive_speed", args.drive_speed)
+    return fn, vs
+
+
+def _positive(name, text, units):
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        raise ParameterError(name, text, f"a finite number > 0 {units}") from None
+    if not (x > 0 and np.isfinite(x)):
+        raise ParameterError(name, text, f"a finite number > 0 {units}")
+    return x
+
+
+def _plan_lines(pl) -> list[str]:
+    lines = [f"model: {pl.model} tier, {pl.law} law (error target {pl.error_target:g})"]
+    lines += [f"  because {r}" for r in pl.reasons]
+    for effect, err in pl.dropped.items():
+        lines.append(f"  dropped {effect:<40s} estimated relative error {err:.2g}")
+    return lines
+
+
+def cmd_explain(args) -> int:
+    from .trajectory import plan
+
+    p = _params(args)
+    fn, vs = _operating_point(args)
+    duration = _positive("--duration", args.duration, "s")
+    target = _positive("--error-target", args.error_target, "")
+    pl = plan(p, fn, vs, duration, target, args.model)
+    payload = {
+        "model": pl.model,
+        "law": pl.law,
+        "error_target": target,
+        "dropped": pl.dropped,
+        "reasons": pl.reasons,
+    }
+    _emit(args, payload, "\n".join(_plan_lines(pl)))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .trajectory import analyse, simulate
+
+    p = _params(args)
+    fn, vs = _operating_point(args)
+    duration = _positive("--duration", args.duration, "s")
+    target = _positive("--error-target", args.error_target, "")
+    rate = _positive("--sample-rate", args.sample_rate, "Hz")
+    rtol = None if args.rtol is None else _positive("--rtol", args.rtol, "")
+    if args.out:
+        ext = os.path.splitext(args.out)[1].lower()
+        if ext not in (".h5", ".hdf5", ".csv", ".png"):
+            raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
+    tr = simulate(
+        p,
+        fn,
+        vs,
+        duration,
+        model=args.model,
+        sample_rate=rate,
+        rtol=rtol,
+        error_target=target,
+        start=args.start,
+    )
+    res = analyse(tr)
+    payload = {
+        "model": tr.plan.model,
+        "law": tr.plan.law,
+        **res,
+        "energy_residual": tr.energy_residual,
+        "solver": tr.stats,
+        "solve_seconds": tr.seconds,
+        "samples": int(tr.time.size),
+        "sample_rate_Hz": rate,
+        "warnings": tr.warnings,
+    }
+    if args.out:
+        _write_trace(args.out, tr, p, fn, vs, payload)
+        payload["out"] = args.out
+    per = "-" if res["period_s"] is None else f"{res['period_s']:.6g} s"
+    lines = (
+        _plan_lines(tr.plan)
+        + [
+            f"regime: {res['regime']}   period: {per}",
+            f"  lateral force {res['lateral_force_min_N']:.6g} .. {res['lateral_force_max_N']:.6g} N "
+            "(second half)",
+            f"  depth         {res['depth_min_m']:.6g} .. {res['depth_max_m']:.6g} m",
+            f"  energy balance residual {tr.energy_residual:.2e} (relative to the drive's work)",
+            f"  {tr.stats['steps']} steps, rtol {tr.stats['rtol']:g}, {tr.seconds:.3f} s",
+        ]
+        + [f"  warning: {w}" for w in tr.warnings]
+    )
+    if args.out:
+        lines.append(f"wrote {args.out}")
+    _emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def _write_trace(path, tr, p, fn, vs, summary) -> None:
+    ext = os.path.splitext(path)[1].lower()
+    cols = {
+        "time_s": tr.time,
+        "lateral_force_N": tr.lateral_force,
+        "penetration_depth_m": tr.penetration_depth,
+        "sliding_speed_m_s": tr.sliding_speed,
+        "spring_extension_m": tr.spring_extension,
+    }
+    if ext == ".csv":
+        np.savetxt(
+            path,
+            np.column_stack(list(cols.values())),
+            delimiter=",",
+            header=",".join(cols),
+            comments="",
+            fmt="%.12g",
+        )
+    elif ext == ".png":
+        from .plots import trace_figure
+
+        trace_figure(path, tr, title=f"F_n = {fn:g} N, v_s = {vs:g} m/s, {tr.plan.model} tier")
+    else:
+        import h5py
+
+        units = {
+            "time_s": "s",
+            "lateral_force_N": "N",
+            "penetration_depth_m": "m",
+            "sliding_speed_m_s": "m/s",
+            "spring_extension_m": "m",
+        }
+        with h5py.File(path, "w") as f:
+            g = f.create_group("trajectory")
+            for name, data in cols.items():
+                d = g.create_dataset(
+                    name.rsplit("_", 1)[0] if name != "sliding_speed_m_s" else "sliding_speed",
+                    data=data,
+                    compression="gzip",
+                )
+                d.attrs["units"] = units[name]
+            g.attrs["summary"] = json.dumps(summary, default=_json_default)
+            g.attrs["parameters"] = json.dumps(p.as_dict())
+            g.attrs["normal_force_N"] = fn
+            g.attrs["drive_speed_m_s"] = vs
+
+
+# ----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="lfa-sim",
@@ -351,6 +502,45 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", required=True, help="output file: .png/.svg/.pdf picture or .csv table")
     _add_common(m)
     m.set_defaults(func=cmd_map)
+
+    for name, func, helptext in (
+        ("simulate", cmd_simulate, "integrate a trajectory: stick-slip or steady, limit cycle, energy check"),
+        ("explain", cmd_explain, "show which model tier a scene needs and what dropping each effect costs"),
+    ):
+        x = sub.add_parser(name, help=helptext, description=helptext)
+        x.add_argument("--normal-force", default=7.2e-3, metavar="N", help="F_n in N (default 7.2e-3)")
+        x.add_argument("--drive-speed", default=28e-6, metavar="M_S", help="v_s in m/s (default 28e-6)")
+        x.add_argument("--duration", default="20", metavar="S", help="simulated time in s (default 20)")
+        x.add_argument(
+            "--model",
+            default="auto",
+            choices=["auto", "full", "reduced", "quasistatic"],
+            help="model tier (default auto: the cheapest within the error target)",
+        )
+        x.add_argument(
+            "--error-target",
+            default="1e-4",
+            metavar="REL",
+            help="relative error the auto model choice must meet (default 1e-4)",
+        )
+        if name == "simulate":
+            x.add_argument(
+                "--rtol",
+                default=None,
+                metavar="REL",
+                help="integrator tolerance (default: 1e-2 of the error target, at most 1e-6)",
+            )
+            x.add_argument("--sample-rate", default="10e3", metavar="HZ", help="output rate (default 10e3)")
+            x.add_argument(
+                "--start",
+                default="steady",
+                choices=["steady", "rest"],
+                help="steady: steady sliding, spring stretched 1%% more; rest: spring "
+                "relaxed, tip at rest at the steady depth (default steady)",
+            )
+            x.add_argument("--out", help="write the trace: .h5, .csv or .png")
+        _add_common(x)
+        x.set_defaults(func=func)
 
     f = sub.add_parser(
         "figures",

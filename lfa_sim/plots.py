@@ -138,3 +138,25 @@ def paper_figures(folder: str, which=None):
         job(path)
         written.append(path)
     return written
+
+
+def trace_figure(path: str, tr, title: str = ""):
+    """F_l(t), z(t) and the F_l-z phase portrait of a trajectory (as Figs. 6 and 9)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), dpi=110)
+    axes[0].plot(tr.time, tr.lateral_force * MN, lw=0.8)
+    axes[0].set_xlabel("time (s)")
+    axes[0].set_ylabel("lateral force $F_l$ (mN)")
+    axes[1].plot(tr.time, tr.penetration_depth * 1e6, lw=0.8, color="#c0392b")
+    axes[1].set_xlabel("time (s)")
+    axes[1].set_ylabel("depth z (µm)")
+    half = tr.time.size // 2
+    axes[2].plot(tr.penetration_depth[half:] * 1e6, tr.lateral_force[half:] * MN, lw=0.8, color="#27ae60")
+    axes[2].set_xlabel("depth z (µm)")
+    axes[2].set_ylabel("$F_l$ (mN)")
+    axes[2].set_title("second half: limit cycle", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

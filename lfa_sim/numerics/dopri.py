@@ -140,7 +140,6 @@ def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hm
         g1 = event_value(ynew, p, mode)
         switched = False
         if g1 > 0.0 and mode != MODE_AUTO:
-            g0 = event_value(y, p, mode)
             lo = 0.0
             hi = 1.0
             # bisection on the dense output (robust; ~50 halvings reach round-off)
