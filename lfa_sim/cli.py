@@ -434,6 +434,39 @@ def _write_trace(path, tr, p, fn, vs, summary) -> None:
             g.attrs["drive_speed_m_s"] = vs
 
 
+def cmd_bench(args) -> int:
+    from . import bench
+
+    log = (lambda msg: None) if args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    result = bench.run(quick=args.quick, progress=log)
+    if args.plot:
+        bench.plot(result, args.plot)
+    lines = [
+        f"work-precision ({'quick' if args.quick else 'full'}); "
+        f"compile time {result['compile_seconds']:.1f} s "
+        "(excluded)",
+        f"{'scene':<22} {'error':>6} {'lfa-sim (s)':>12} {'scipy (s)':>10} {'speed-up':>9}",
+    ]
+    for scene_name, per in result["per_scene"].items():
+        for err, v in per.items():
+            fmt = lambda x: "-" if x is None else f"{x:.4f}"  # noqa: E731
+            sp = "-" if v["speedup"] is None else f"{v['speedup']:.0f}x"
+            lines.append(
+                f"{scene_name:<22} {err:>6} {fmt(v['lfa_sim_s']):>12} {fmt(v['scipy_s']):>10} {sp:>9}"
+            )
+    lines.append(
+        "smallest speed-up over the scenes: "
+        + ", ".join(
+            f"{k}: {'-' if v is None else f'{v:.0f}x'}" for k, v in result["speedup_at_error"].items()
+        )
+    )
+    if args.plot:
+        lines.append(f"wrote {args.plot}")
+    payload = {k: v for k, v in result.items() if args.json or k != "runs"}
+    _emit(args, payload, "\n".join(lines))
+    return 0
+
+
 # ----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
@@ -541,6 +574,21 @@ def build_parser() -> argparse.ArgumentParser:
             x.add_argument("--out", help="write the trace: .h5, .csv or .png")
         _add_common(x)
         x.set_defaults(func=func)
+
+    bp = sub.add_parser(
+        "bench", help="benchmarks", description="Benchmarks, measured side by side in one run."
+    )
+    bsub = bp.add_subparsers(dest="bench", metavar="BENCH", parser_class=_Parser, required=True)
+    wp = bsub.add_parser(
+        "work-precision",
+        help="time against error, lfa-sim tiers against scipy solve_ivp",
+        description="Time against error on the paper's scenes: every lfa-sim tier against "
+        "scipy's Radau, BDF and LSODA on Eq. (26) with a numpy right-hand side.",
+    )
+    wp.add_argument("--quick", action="store_true", help="short runs, fewer scenes (under a minute)")
+    wp.add_argument("--plot", metavar="PNG", help="write the work-precision diagram")
+    wp.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    wp.set_defaults(func=cmd_bench)
 
     f = sub.add_parser(
         "figures",

@@ -1,0 +1,252 @@
+"""``lfa-sim bench work-precision``: speed against error, side by side with scipy.
+
+Every method integrates the same scene; its output on the 10 kHz grid is
+compared with a reference solved by an independent method (scipy's Radau on
+the compiled right-hand side and Jacobian of Eq. 26, at rtol 1e-12).  The
+error of a run is the largest deviation of F_l and z from the reference,
+each relative to the reference's range.  Time is the median of repeated runs
+(compile time excluded, reported separately).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+
+import numpy as np
+
+from .physics import material, stability, steady
+from .physics.parameters import Parameters, kernel_vector
+from .trajectory import initial_state, simulate
+
+ERRORS = (1e-3, 1e-5, 1e-7)
+
+
+def scenes(quick: bool):
+    dur = 2.0 if quick else 20.0
+    p = Parameters()
+    out = [(f"fig10 {v * 1e6:g} um/s", p, 7.2e-3, v, dur) for v in (40e-6, 20e-6, 10e-6)]
+    out.append(("true stick", Parameters(k_l=7.0), 150e-3, 1e-6, dur))
+    fb, _ = stability.stability_boundary(p, [28e-6])
+    out.append(("1% above boundary", p, float(fb[0]) * 1.01, 28e-6, dur))
+    if quick:
+        out = [out[0], out[3], out[4]]
+    return out
+
+
+def user_rhs_factory(p: Parameters, fn, vs):
+    """Eq. (26) with the arctan law, written in numpy as a user would."""
+    a = 0.5 * np.pi / p.crossover_speed
+    z0 = float(p.z0)
+
+    def f(t, y):
+        x1, x2, z = y
+        v = x2 + vs
+        s = (2 / np.pi) * p.sigma0 * np.arctan(a * v) + p.eta * v / p.L
+        area = 4 / 3 * np.sqrt(2 * p.R) * z**1.5 + p.c * 2 * np.pi * p.R * z
+        return np.array(
+            [
+                x2,
+                (-p.k_l * x1 - s * area) / p.m,
+                -v * (1 - z0 / z) + p.L / p.eta * (fn / (2 * np.pi * p.R * z) - p.sigma0),
+            ]
+        )
+
+    def jac(t, y):
+        x1, x2, z = y
+        v = x2 + vs
+        s = (2 / np.pi) * p.sigma0 * np.arctan(a * v) + p.eta * v / p.L
+        ds = (2 / np.pi) * p.sigma0 * a / (1 + (a * v) ** 2) + p.eta / p.L
+        area = 4 / 3 * np.sqrt(2 * p.R) * z**1.5 + p.c * 2 * np.pi * p.R * z
+        darea = 2 * np.sqrt(2 * p.R) * np.sqrt(z) + p.c * 2 * np.pi * p.R
+        return np.array(
+            [
+                [0, 1, 0],
+                [-p.k_l / p.m, -ds * area / p.m, -s * darea / p.m],
+                [0, -(1 - z0 / z), -v * z0 / z**2 - p.L / p.eta * fn / (2 * np.pi * p.R * z**2)],
+            ]
+        )
+
+    return f, jac
+
+
+def _cache_dir():
+    d = os.environ.get("LFA_SIM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "lfa-sim"))
+    os.makedirs(d, exist_ok=True)
+    return d
+
+
+def reference(p, fn, vs, duration, t_out, y0):
+    """Radau (scipy) on the compiled kernels at rtol 1e-12; cached on disk."""
+    from scipy.integrate import solve_ivp
+
+    from .physics import systems
+
+    key = hashlib.sha256(
+        json.dumps([p.as_dict(), fn, vs, duration, t_out.size, list(y0)]).encode()
+    ).hexdigest()[:16]
+    path = os.path.join(_cache_dir(), f"ref-{key}.npy")
+    if os.path.exists(path):
+        return np.load(path)
+    k = kernel_vector(p, fn, vs, material.ARCTAN)
+    o = np.zeros(3)
+    J = np.zeros((3, 3))
+
+    def f(t, y):
+        systems.reduced_rhs(t, y, k, o)
+        return o.copy()
+
+    def jac(t, y):
+        systems.reduced_jac(t, y, k, J)
+        return J.copy()
+
+    st = steady.steady_state(p, fn, vs)
+    sc = np.array([abs(float(st.spring_extension)), vs, float(st.penetration_depth)])
+    sol = solve_ivp(
+        f, (0, duration), y0[:3], method="Radau", jac=jac, rtol=1e-12, atol=sc * 1e-12, dense_output=True
+    )
+    if sol.status != 0:
+        raise RuntimeError("reference solve failed: " + sol.message)
+    y = sol.sol(t_out)
+    out = np.vstack([-p.k_l * y[0], y[2]])
+    np.save(path, out)
+    return out
+
+
+def error_of(fl, z, ref):
+    e1 = np.max(np.abs(fl - ref[0])) / np.ptp(ref[0])
+    e2 = np.max(np.abs(z - ref[1])) / np.ptp(ref[1])
+    return float(max(e1, e2))
+
+
+def _median_time(fn, repeats):
+    times = []
+    out = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)), out
+
+
+def run(quick=False, progress=print):
+    from scipy.integrate import solve_ivp
+
+    t0 = time.perf_counter()
+    simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="reduced")
+    simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="quasistatic")
+    simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="full")
+    compile_s = time.perf_counter() - t0
+    lfa_tols = (
+        [1e-4, 1e-6, 1e-8, 1e-10] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
+    )
+    sp_tols = [1e-3, 1e-5, 1e-7] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9]
+    reps = 3
+    rows = []
+    summary = {}
+    for name, p, fn, vs, dur in scenes(quick):
+        progress(f"scene {name}: reference ...")
+        y0 = initial_state(p, fn, vs)
+        t_out = np.arange(int(round(dur * 1e4)) + 1) / 1e4
+        ref = reference(p, fn, vs, dur, t_out, y0)
+        curves = {}
+        for model in ("reduced", "full", "quasistatic"):
+            for tol in lfa_tols:
+                try:
+                    sec, tr = _median_time(
+                        lambda p=p, fn=fn, vs=vs, dur=dur, model=model, tol=tol, y0=y0: simulate(
+                            p, fn, vs, dur, model=model, rtol=tol, y0=y0
+                        ),
+                        reps,
+                    )
+                except Exception as exc:  # a failure at a loose tolerance is a data point, not a crash
+                    progress(f"  lfa-sim {model} rtol {tol:g}: failed ({exc})")
+                    continue
+                err = error_of(tr.lateral_force, tr.penetration_depth, ref)
+                curves.setdefault(f"lfa-sim {model}", []).append((err, sec, tol))
+                rows.append(
+                    {"scene": name, "method": f"lfa-sim {model}", "rtol": tol, "error": err, "seconds": sec}
+                )
+        f, jac = user_rhs_factory(p, fn, vs)
+        st = steady.steady_state(p, fn, vs)
+        sc = np.array([abs(float(st.spring_extension)), vs, float(st.penetration_depth)])
+        for method in ("Radau", "BDF", "LSODA"):
+            for tol in sp_tols:
+                kw = {"jac": jac} if method in ("Radau", "BDF") else {}
+                t = time.perf_counter()
+                sol = solve_ivp(
+                    f, (0, dur), y0[:3], method=method, rtol=tol, atol=sc * tol, t_eval=t_out, **kw
+                )
+                sec = time.perf_counter() - t
+                if sol.status != 0 or sol.y.shape[1] != t_out.size:
+                    progress(f"  scipy {method} rtol {tol:g}: failed ({sol.message})")
+                    continue
+                err = error_of(-p.k_l * sol.y[0], sol.y[2], ref)
+                curves.setdefault(f"scipy {method}", []).append((err, sec, tol))
+                rows.append(
+                    {"scene": name, "method": f"scipy {method}", "rtol": tol, "error": err, "seconds": sec}
+                )
+                progress(f"  scipy {method} rtol {tol:g}: error {err:.2e} in {sec:.2f} s")
+                if sec > (20 if quick else 300):
+                    break
+        summary[name] = {}
+        for target in ERRORS:
+
+            def best(prefix, curves=curves, target=target):
+                c = [
+                    s for m, pts in curves.items() if m.startswith(prefix) for (e, s, _) in pts if e <= target
+                ]
+                return min(c) if c else None
+
+            ours, theirs = best("lfa-sim"), best("scipy")
+            summary[name][f"{target:g}"] = {
+                "lfa_sim_s": ours,
+                "scipy_s": theirs,
+                "speedup": (theirs / ours) if ours and theirs else None,
+            }
+        progress(
+            f"  {name}: "
+            + ", ".join(
+                f"{k}: {v['speedup']:.0f}x" if v["speedup"] else f"{k}: n/a" for k, v in summary[name].items()
+            )
+        )
+    speedup = {}
+    for target in ERRORS:
+        vals = [summary[s][f"{target:g}"]["speedup"] for s in summary]
+        known = [v for v in vals if v is not None]
+        speedup[f"{target:g}"] = min(known) if known else None
+    return {
+        "speedup_at_error": speedup,
+        "per_scene": summary,
+        "runs": rows,
+        "compile_seconds": compile_s,
+        "quick": quick,
+        "repeats_lfa_sim": reps,
+    }
+
+
+def plot(result, path):
+    from .plots import _plt
+
+    plt = _plt()
+    scenes_ = sorted({r["scene"] for r in result["runs"]})
+    fig, axes = plt.subplots(1, len(scenes_), figsize=(4.2 * len(scenes_), 3.8), dpi=110, squeeze=False)
+    for ax, s in zip(axes[0], scenes_):
+        methods = sorted({r["method"] for r in result["runs"] if r["scene"] == s})
+        for m in methods:
+            pts = sorted(
+                (r["error"], r["seconds"]) for r in result["runs"] if r["scene"] == s and r["method"] == m
+            )
+            e, t = zip(*pts)
+            ax.loglog(e, t, "o-" if m.startswith("lfa") else "s--", label=m, ms=4)
+        ax.set_xlabel("error (relative to range)")
+        ax.set_ylabel("time (s)")
+        ax.set_title(s, fontsize=9)
+        ax.grid(True, which="major", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
