@@ -17,9 +17,10 @@ import time
 
 import numpy as np
 
-from .physics import material, stability, steady
+from .numerics.reference import radau_reference
+from .physics import material, stability
 from .physics.parameters import Parameters, kernel_vector
-from .trajectory import initial_state, simulate
+from .trajectory import initial_state, simulate, state_scales
 
 ERRORS = (1e-3, 1e-5, 1e-7)
 
@@ -79,37 +80,16 @@ def _cache_dir():
 
 
 def reference(p, fn, vs, duration, t_out, y0):
-    """Radau (scipy) on the compiled kernels at rtol 1e-12; cached on disk."""
-    from scipy.integrate import solve_ivp
-
-    from .physics import systems
-
+    """``(F_l, z)`` of the reference at ``t_out``: Radau at rtol 1e-12, cached on disk."""
     key = hashlib.sha256(
         json.dumps([p.as_dict(), fn, vs, duration, t_out.size, list(y0)]).encode()
     ).hexdigest()[:16]
     path = os.path.join(_cache_dir(), f"ref-{key}.npy")
     if os.path.exists(path):
         return np.load(path)
-    k = kernel_vector(p, fn, vs, material.ARCTAN)
-    o = np.zeros(3)
-    J = np.zeros((3, 3))
-
-    def f(t, y):
-        systems.reduced_rhs(t, y, k, o)
-        return o.copy()
-
-    def jac(t, y):
-        systems.reduced_jac(t, y, k, J)
-        return J.copy()
-
-    st = steady.steady_state(p, fn, vs)
-    sc = np.array([abs(float(st.spring_extension)), vs, float(st.penetration_depth)])
-    sol = solve_ivp(
-        f, (0, duration), y0[:3], method="Radau", jac=jac, rtol=1e-12, atol=sc * 1e-12, dense_output=True
-    )
-    if sol.status != 0:
-        raise RuntimeError("reference solve failed: " + sol.message)
-    y = sol.sol(t_out)
+    sc = state_scales(p, fn, vs)
+    atol = np.array([sc["x1"], sc["v"], sc["z"]]) * 1e-12
+    y = radau_reference(kernel_vector(p, fn, vs, material.ARCTAN), y0, duration, t_out, 1e-12, atol)
     out = np.vstack([-p.k_l * y[0], y[2]])
     np.save(path, out)
     return out
@@ -170,8 +150,8 @@ def run(quick=False, progress=print):
                     {"scene": name, "method": f"lfa-sim {model}", "rtol": tol, "error": err, "seconds": sec}
                 )
         f, jac = user_rhs_factory(p, fn, vs)
-        st = steady.steady_state(p, fn, vs)
-        sc = np.array([abs(float(st.spring_extension)), vs, float(st.penetration_depth)])
+        scl = state_scales(p, fn, vs)
+        sc = np.array([scl["x1"], scl["v"], scl["z"]])
         for method in ("Radau", "BDF", "LSODA"):
             for tol in sp_tols:
                 kw = {"jac": jac} if method in ("Radau", "BDF") else {}

@@ -306,7 +306,8 @@ def _plan_lines(pl) -> list[str]:
     lines = [f"model: {pl.model} tier, {pl.law} law (error target {pl.error_target:g})"]
     lines += [f"  because {r}" for r in pl.reasons]
     for effect, err in pl.dropped.items():
-        lines.append(f"  dropped {effect:<40s} estimated relative error {err:.2g}")
+        est = "not estimated before the run" if err is None else f"estimated relative error {err:.2g}"
+        lines.append(f"  dropped {effect:<40s} {est}")
     return lines
 
 
@@ -389,22 +390,18 @@ def cmd_simulate(args) -> int:
 
 def _write_trace(path, tr, p, fn, vs, summary) -> None:
     ext = os.path.splitext(path)[1].lower()
-    cols = {
-        "time_s": tr.time,
-        "lateral_force_N": tr.lateral_force,
-        "penetration_depth_m": tr.penetration_depth,
-        "sliding_speed_m_s": tr.sliding_speed,
-        "spring_extension_m": tr.spring_extension,
-    }
+    # (dataset name, data, unit); CSV columns are "name_unit"
+    cols = [
+        ("time", tr.time, "s"),
+        ("lateral_force", tr.lateral_force, "N"),
+        ("penetration_depth", tr.penetration_depth, "m"),
+        ("sliding_speed", tr.sliding_speed, "m/s"),
+        ("spring_extension", tr.spring_extension, "m"),
+    ]
     if ext == ".csv":
-        np.savetxt(
-            path,
-            np.column_stack(list(cols.values())),
-            delimiter=",",
-            header=",".join(cols),
-            comments="",
-            fmt="%.12g",
-        )
+        header = ",".join(f"{name}_{unit.replace('/', '_')}" for name, _, unit in cols)
+        data = np.column_stack([c[1] for c in cols])
+        np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.12g")
     elif ext == ".png":
         from .plots import trace_figure
 
@@ -412,22 +409,10 @@ def _write_trace(path, tr, p, fn, vs, summary) -> None:
     else:
         import h5py
 
-        units = {
-            "time_s": "s",
-            "lateral_force_N": "N",
-            "penetration_depth_m": "m",
-            "sliding_speed_m_s": "m/s",
-            "spring_extension_m": "m",
-        }
         with h5py.File(path, "w") as f:
             g = f.create_group("trajectory")
-            for name, data in cols.items():
-                d = g.create_dataset(
-                    name.rsplit("_", 1)[0] if name != "sliding_speed_m_s" else "sliding_speed",
-                    data=data,
-                    compression="gzip",
-                )
-                d.attrs["units"] = units[name]
+            for name, data, unit in cols:
+                g.create_dataset(name, data=data, compression="gzip").attrs["units"] = unit
             g.attrs["summary"] = json.dumps(summary, default=_json_default)
             g.attrs["parameters"] = json.dumps(p.as_dict())
             g.attrs["normal_force_N"] = fn

@@ -98,7 +98,8 @@ def plan(
         pl.reasons.append(
             f"steady sliding is unstable: stick-slip, about {cycles:.0f} cycles of {period:.3g} s"
         )
-    regular = (4 / math.pi**2) * p.crossover_speed / v_min if v_min > 0 else 0.0
+    # None: the slowest speed of a stick-slip cycle is not known before the run
+    regular = (4 / math.pi**2) * p.crossover_speed / v_min if v_min > 0 else None
     if model == "auto":
         if inertia <= error_target:
             pl.model = "quasistatic"
@@ -110,7 +111,7 @@ def plan(
             }
         else:
             pl.model = "reduced"
-            pl.dropped = {"normal inertia": 0.0, "regularisation v_c": 0.0}
+            pl.dropped = {"normal inertia": 0.0}
             pl.reasons.append(f"tangential inertia would cost ~{inertia:.2g} > target {error_target:g}")
     else:
         pl.law = "bingham" if model == "quasistatic" else "arctan"
@@ -118,8 +119,22 @@ def plan(
             pl.dropped = {"normal inertia": 0.0, "tangential inertia": inertia}
         elif model == "reduced":
             pl.dropped = {"normal inertia": 0.0}
-    pl.dropped_regularisation = regular  # for explain
+    if pl.law == "arctan":
+        pl.dropped["exact Bingham stick (arctan, v_c)"] = regular
     return pl
+
+
+def state_scales(p: Parameters, normal_force, drive_speed) -> dict:
+    """Typical sizes of the state variables, from steady sliding, for error control.
+
+    ``x1``: spring extension (m), ``v``: speed (m/s), ``z``: depth (m).
+    """
+    st = steady.steady_state(p, normal_force, drive_speed)
+    return {
+        "x1": max(abs(float(st.spring_extension)), 1e-12),
+        "v": drive_speed,
+        "z": max(float(st.penetration_depth), float(p.z0)),
+    }
 
 
 def initial_state(p: Parameters, normal_force, drive_speed, start="steady", perturbation=0.01):
@@ -170,13 +185,11 @@ def simulate(
         ys = y0[[0, 2]]
     y = np.concatenate([ys, [0.0, 0.0]])
     rtol = rtol if rtol is not None else max(min(error_target * 1e-2, 1e-6), 1e-12)
-    st = steady.steady_state(p, normal_force, drive_speed)
-    scale_x = max(abs(float(st.spring_extension)), 1e-12)
-    scale_z = max(float(st.penetration_depth), float(p.z0))
+    sc = state_scales(p, normal_force, drive_speed)
     scales = {
-        kernels.FULL: [scale_x, drive_speed, scale_z, drive_speed],
-        kernels.REDUCED: [scale_x, drive_speed, scale_z],
-        kernels.QUASISTATIC: [scale_x, scale_z],
+        kernels.FULL: [sc["x1"], sc["v"], sc["z"], sc["v"]],
+        kernels.REDUCED: [sc["x1"], sc["v"], sc["z"]],
+        kernels.QUASISTATIC: [sc["x1"], sc["z"]],
     }[tier]
     atol = np.array(scales) * rtol
     n_out = int(math.floor(duration * sample_rate + 1e-9)) + 1
@@ -220,7 +233,7 @@ def simulate(
     x1 = y_out[:, 0]
     if tier == kernels.QUASISTATIC:
         z = y_out[:, 1]
-        v = np.array([kernels.qs_speed_mode(a, b, k, kernels.MODE_AUTO) for a, b in zip(x1, z)])
+        v = kernels.quasistatic_speeds(x1, z, k)
     else:
         z = y_out[:, 2]
         v = y_out[:, 1] + drive_speed

@@ -12,6 +12,7 @@ measures the integration error on every run.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from ..physics.contact import friction_area_k, friction_area_slope_k
@@ -65,6 +66,15 @@ def qs_speed_mode(x1, z, p, mode):
     if mode == MODE_FORWARD:
         return (s - p[I_SIGMA0]) / visc
     return (s + p[I_SIGMA0]) / visc
+
+
+@jit
+def quasistatic_speeds(x1, z, p):
+    """Sliding speeds of the quasistatic tier along a trajectory (m/s)."""
+    out = np.empty(x1.size)
+    for i in range(x1.size):
+        out[i] = quasistatic_speed(x1[i], z[i], p)
+    return out
 
 
 @jit

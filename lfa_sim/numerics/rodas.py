@@ -149,7 +149,7 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
         if h <= 1e-14 * max(abs(t), 1e-30):
             return STEP_TOO_SMALL, h, k_out
         last = False
-        if t + h >= t1 or t + 1.01 * h >= t1:
+        if t + 1.01 * h >= t1:
             h = t1 - t
             last = True
         jac(tier, 2, t, y, p, J)

@@ -5,9 +5,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from lfa_sim.numerics import rodas, tableaus
-from lfa_sim.physics import material, steady, systems
+from lfa_sim.numerics.reference import radau_reference
+from lfa_sim.physics import material, steady
 from lfa_sim.physics.parameters import Parameters, kernel_vector
-from lfa_sim.trajectory import analyse, initial_state, simulate
+from lfa_sim.trajectory import analyse, initial_state, simulate, state_scales
 
 
 def test_dopri_tableau_order_conditions():
@@ -69,25 +70,10 @@ def test_compiled_lu_solves():
 def fig6_reference():
     p = Parameters()
     y0 = initial_state(p, 7.2e-3, 28e-6)
-    k = kernel_vector(p, 7.2e-3, 28e-6, material.ARCTAN)
-    o = np.zeros(3)
-    J = np.zeros((3, 3))
-
-    def f(t, y):
-        systems.reduced_rhs(t, y, k, o)
-        return o.copy()
-
-    def jac(t, y):
-        systems.reduced_jac(t, y, k, J)
-        return J.copy()
-
-    st = steady.steady_state(p, 7.2e-3, 28e-6)
-    sc = np.array([abs(float(st.spring_extension)), 28e-6, float(st.penetration_depth)])
+    sc = state_scales(p, 7.2e-3, 28e-6)
     t = np.arange(30001) / 1e4
-    sol = solve_ivp(
-        f, (0, 3.0), y0[:3], method="Radau", jac=jac, rtol=1e-11, atol=sc * 1e-11, dense_output=True
-    )
-    return t, sol.sol(t)
+    k = kernel_vector(p, 7.2e-3, 28e-6, material.ARCTAN)
+    return t, radau_reference(k, y0, 3.0, t, 1e-11, np.array([sc["x1"], sc["v"], sc["z"]]) * 1e-11)
 
 
 def test_reduced_tier_converges_to_an_independent_reference(fig6_reference):
@@ -141,7 +127,7 @@ def test_growth_or_decay_near_the_boundary(side, expect):
     measured = np.log(a1 / a0) / (tr.time[-n // 16] - tr.time[3 * n // 16])
     assert np.sign(measured) == np.sign(lam.real)
     assert measured == pytest.approx(lam.real, rel=0.2)
-    assert analyse(tr)["regime"] == expect or (expect == "stick-slip" and measured > 0)
+    assert analyse(tr)["regime"] == expect
 
 
 def test_solver_failure_is_an_error_not_a_truncated_trace():
