@@ -26,12 +26,19 @@ ERRORS = (1e-3, 1e-5, 1e-7)
 
 
 def scenes(quick: bool):
+    """``(name, parameters, F_n (N), v_s (m/s), duration (s), start)`` of each scene.
+
+    The true-stick scene starts as an experiment does, with the tip landed
+    and at rest and the spring relaxed: the spring then loads while the tip
+    stands (the arctan law at its stiffest, speeds near ``v_c``).  The
+    others start from steady sliding, perturbed by 1%.
+    """
     dur = 2.0 if quick else 20.0
     p = Parameters()
-    out = [(f"fig10 {v * 1e6:g} um/s", p, 7.2e-3, v, dur) for v in (40e-6, 20e-6, 10e-6)]
-    out.append(("true stick", Parameters(k_l=7.0), 150e-3, 1e-6, dur))
+    out = [(f"fig10 {v * 1e6:g} um/s", p, 7.2e-3, v, dur, "steady") for v in (40e-6, 20e-6, 10e-6)]
+    out.append(("true stick", Parameters(k_l=7.0), 150e-3, 1e-6, dur, "rest"))
     fb, _ = stability.stability_boundary(p, [28e-6])
-    out.append(("1% above boundary", p, float(fb[0]) * 1.01, 28e-6, dur))
+    out.append(("1% above boundary", p, float(fb[0]) * 1.01, 28e-6, dur, "steady"))
     if quick:
         out = [out[0], out[3], out[4]]
     return out
@@ -119,16 +126,14 @@ def run(quick=False, progress=print):
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="quasistatic")
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="full")
     compile_s = time.perf_counter() - t0
-    lfa_tols = (
-        [1e-4, 1e-6, 1e-8, 1e-10] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
-    )
+    lfa_tols = [1e-3, 1e-5, 1e-7, 1e-9] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
     sp_tols = [1e-3, 1e-5, 1e-7] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9]
     reps = 3
     rows = []
     summary = {}
-    for name, p, fn, vs, dur in scenes(quick):
+    for name, p, fn, vs, dur, start in scenes(quick):
         progress(f"scene {name}: reference ...")
-        y0 = initial_state(p, fn, vs)
+        y0 = initial_state(p, fn, vs, start=start)
         t_out = np.arange(int(round(dur * 1e4)) + 1) / 1e4
         ref = reference(p, fn, vs, dur, t_out, y0)
         curves = {}

@@ -319,6 +319,12 @@ def cmd_explain(args) -> int:
     duration = _positive("--duration", args.duration, "s")
     target = _positive("--error-target", args.error_target, "")
     pl = plan(p, fn, vs, duration, target, args.model)
+    unstable = pl.reasons[0].startswith("steady sliding is unstable")
+    if args.model == "auto" and pl.model != "quasistatic" and unstable:
+        # stick-slip: the inertia error is measured on the run itself
+        from .trajectory import simulate
+
+        pl = simulate(p, fn, vs, duration, model="auto", error_target=target).plan
     payload = {
         "model": pl.model,
         "law": pl.law,

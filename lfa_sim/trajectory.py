@@ -15,12 +15,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ParameterError, SolverError
-from .numerics import dopri, kernels, rodas
+from .numerics import dopri, hybrid, kernels, radau, rodas
 from .physics import material, stability, steady
 from .physics.contact import friction_area
-from .physics.parameters import Parameters, kernel_vector
+from .physics.parameters import I_FN, I_VS, Parameters, kernel_vector
 
 MODELS = ("auto", "full", "reduced", "quasistatic")
+#: integrators of the inertial tiers: Radau IIA (order 5, the default) or RODAS4
+STIFF_METHODS = ("radau", "rodas")
+#: depth (m) from which a tip at the surface lands again when F_n turns positive
+LANDING_SEED = 1e-12
 
 
 @dataclass
@@ -53,8 +57,37 @@ def _inertia_time(p: Parameters, depth):
     return p.m * p.L / (p.eta * friction_area(np.maximum(depth, 1e-300), p.R, p.c))
 
 
+@dataclass(frozen=True)
+class _Facts:
+    """What the plan, the start and the error scales need from steady sliding."""
+
+    depth: float  # m
+    spring_extension: float  # m
+    slow_eigenvalue: complex  # 1/s, the one with the largest real part
+    stable: bool
+
+
+def _facts(p: Parameters, normal_force, drive_speed) -> _Facts:
+    st = steady.steady_state(p, normal_force, drive_speed)
+    lam = np.linalg.eigvals(stability.steady_jacobian(p, normal_force, drive_speed))
+    slow = complex(lam[np.argmax(lam.real)])
+    return _Facts(
+        depth=float(st.penetration_depth),
+        spring_extension=float(st.spring_extension),
+        slow_eigenvalue=slow,
+        stable=bool(stability.is_stable(p, normal_force, drive_speed)),
+    )
+
+
 def plan(
-    p: Parameters, normal_force, drive_speed, duration, error_target=1e-4, model="auto", sample_rate=10e3
+    p: Parameters,
+    normal_force,
+    drive_speed,
+    duration,
+    error_target=1e-4,
+    model="auto",
+    sample_rate=10e3,
+    facts: _Facts | None = None,
 ) -> Plan:
     """Pick the cheapest tier whose neglected effects stay below ``error_target``.
 
@@ -67,41 +100,39 @@ def plan(
       ``tau = m L / (eta A)``; with ``A`` at the shallowest depth that occurs,
       the quasistatic tier lags by ``tau`` in every fast phase.  Steady
       sliding (linearly stable): the error is ``tau |lambda_slow|`` of the
-      transient.  Stick-slip: each cycle's slip is shifted by about
-      ``30 tau`` (the measured constant for this model), so over ``N`` cycles
-      the error on the grid is ``30 N tau / t_slip``, capped at 1.
+      transient.  Stick-slip: not estimated a priori (``None``); the slip
+      phases decide it, and :func:`simulate` measures it on the run.
     * **regularisation** (arctan -> exact Bingham): ``v_c`` against the
       slowest speed, ``(4/pi^2) v_c / v_min``.
     """
     pl = Plan(model=model, law="arctan", error_target=error_target)
-    st = steady.steady_state(p, normal_force, drive_speed)
-    stable = bool(stability.is_stable(p, normal_force, drive_speed))
-    lam = stability.eigenvalues(p, normal_force, drive_speed)
-    slow = float(np.abs(lam[0]))
-    z_ss = float(st.penetration_depth)
-    if stable:
-        tau = float(_inertia_time(p, z_ss))
-        inertia = min(1.0, tau * slow)
+    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
+    lam0 = fa.slow_eigenvalue
+    if fa.stable:
+        tau = float(_inertia_time(p, fa.depth))
+        inertia = min(1.0, tau * abs(lam0))
         v_min = drive_speed
-        pl.reasons.append(
-            f"steady sliding is linearly stable: the transient decays at {-lam[0].real:.3g} 1/s"
-        )
+        pl.reasons.append(f"steady sliding is linearly stable: the transient decays at {-lam0.real:.3g} 1/s")
     else:
-        # Stick-slip: the shallowest depth approaches z0; bound it below by z0.
-        z_min = max(float(p.z0), 1e-12)
-        tau = float(_inertia_time(p, 5.0 * z_min))
-        period = 2 * math.pi / max(abs(lam[0].imag), 1e-300)
-        cycles = max(duration / period, 1.0)
-        t_slip = max(period * 0.02, 10.0 / sample_rate)
-        inertia = min(1.0, 30.0 * cycles * tau / t_slip)
+        # Stick-slip: how much the inertia shifts each slip is not known before
+        # the run; ``simulate`` measures it against a reduced run (None here).
+        inertia = None
         v_min = 0.0
-        pl.reasons.append(
-            f"steady sliding is unstable: stick-slip, about {cycles:.0f} cycles of {period:.3g} s"
-        )
+        if lam0.imag != 0.0:
+            period = 2 * math.pi / abs(lam0.imag)
+            pl.reasons.append(
+                f"steady sliding is unstable: it grows at {lam0.real:.3g} 1/s with a period near "
+                f"{period:.3g} s (stick-slip expected)"
+            )
+        else:
+            pl.reasons.append(
+                f"steady sliding is unstable: it diverges at {lam0.real:.3g} 1/s without oscillating "
+                "(a relaxation oscillation expected)"
+            )
     # None: the slowest speed of a stick-slip cycle is not known before the run
     regular = (4 / math.pi**2) * p.crossover_speed / v_min if v_min > 0 else None
     if model == "auto":
-        if inertia <= error_target:
+        if inertia is not None and inertia <= error_target:
             pl.model = "quasistatic"
             pl.law = "bingham"
             pl.dropped = {
@@ -112,7 +143,8 @@ def plan(
         else:
             pl.model = "reduced"
             pl.dropped = {"normal inertia": 0.0}
-            pl.reasons.append(f"tangential inertia would cost ~{inertia:.2g} > target {error_target:g}")
+            if inertia is not None:
+                pl.reasons.append(f"tangential inertia would cost ~{inertia:.2g} > target {error_target:g}")
     else:
         pl.law = "bingham" if model == "quasistatic" else "arctan"
         if model == "quasistatic":
@@ -124,29 +156,243 @@ def plan(
     return pl
 
 
-def state_scales(p: Parameters, normal_force, drive_speed) -> dict:
+def state_scales(p: Parameters, normal_force, drive_speed, facts: _Facts | None = None) -> dict:
     """Typical sizes of the state variables, from steady sliding, for error control.
 
     ``x1``: spring extension (m), ``v``: speed (m/s), ``z``: depth (m).
     """
-    st = steady.steady_state(p, normal_force, drive_speed)
+    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
     return {
-        "x1": max(abs(float(st.spring_extension)), 1e-12),
+        "x1": max(abs(fa.spring_extension), 1e-12),
         "v": drive_speed,
-        "z": max(float(st.penetration_depth), float(p.z0)),
+        "z": max(fa.depth, float(p.z0)),
     }
 
 
-def initial_state(p: Parameters, normal_force, drive_speed, start="steady", perturbation=0.01):
+def initial_state(
+    p: Parameters, normal_force, drive_speed, start="steady", perturbation=0.01, facts: _Facts | None = None
+):
     """``(x1, x2, z, z_dot)``: steady sliding with the spring stretched by ``perturbation``,
     or ``start="rest"``: spring relaxed, tip at rest at the steady depth."""
-    st = steady.steady_state(p, normal_force, drive_speed)
-    z = float(st.penetration_depth)
+    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
+    z = fa.depth
     if start == "steady":
-        return np.array([float(st.spring_extension) * (1 + perturbation), 0.0, z, 0.0])
+        return np.array([fa.spring_extension * (1 + perturbation), 0.0, z, 0.0])
     if start == "rest":
         return np.array([0.0, -drive_speed, z, 0.0])
     raise ParameterError("start", start, "'steady' or 'rest'")
+
+
+class Run:
+    """A trajectory advanced block by block on the sample grid, in bounded memory.
+
+    The state, the step size, the stick/slip mode and the energy quadratures
+    carry over from block to block, so a run of an hour costs the memory of
+    one block.  The operating point may change between blocks
+    (:meth:`set_normal_force`, :meth:`set_drive_speed`): a load drop, a speed
+    step.  ``simulate`` is one ``Run`` and one block.
+    """
+
+    def __init__(
+        self,
+        p: Parameters,
+        normal_force,
+        drive_speed,
+        model="auto",
+        sample_rate=10e3,
+        rtol=None,
+        error_target=1e-4,
+        start="steady",
+        perturbation=0.01,
+        y0=None,
+        duration_hint=1.0,
+        max_steps=50_000_000,
+        method="radau",
+    ):
+        if model not in MODELS:
+            raise ParameterError("model", model, "one of " + ", ".join(MODELS))
+        if not (1.0 <= sample_rate <= 1e7):
+            raise ParameterError("sample_rate", sample_rate, "a number from 1 to 1e7 Hz")
+        self.p = p
+        self.sample_rate = float(sample_rate)
+        fa = _facts(p, normal_force, drive_speed)
+        self.plan = plan(p, normal_force, drive_speed, duration_hint, error_target, model, sample_rate, fa)
+        self.tier = kernels.TIER_CODES[self.plan.model]
+        self.k = kernel_vector(p, normal_force, drive_speed, material.LAWS[self.plan.law])
+        if y0 is None:
+            y0 = initial_state(p, normal_force, drive_speed, start, perturbation, fa)
+        y0 = np.asarray(y0, dtype=float)
+        self.n = kernels.SIZE[self.tier]
+        ys = {kernels.FULL: y0[:4], kernels.REDUCED: y0[:3], kernels.QUASISTATIC: y0[[0, 2]]}[self.tier]
+        self.y = np.concatenate([ys, [0.0, 0.0]])
+        self.rtol = rtol if rtol is not None else max(min(error_target * 1e-2, 1e-6), 1e-12)
+        if not (1e-14 <= self.rtol <= 0.1):
+            raise ParameterError("rtol", self.rtol, "a relative tolerance from 1e-14 to 0.1")
+        sc = state_scales(p, normal_force, drive_speed, fa)
+        scales = {
+            kernels.FULL: [sc["x1"], sc["v"], sc["z"], sc["v"]],
+            kernels.REDUCED: [sc["x1"], sc["v"], sc["z"]],
+            kernels.QUASISTATIC: [sc["x1"], sc["z"]],
+        }[self.tier]
+        self.atol = np.array(scales) * self.rtol
+        self.stats = np.zeros(rodas.N_STATS, dtype=np.int64)
+        self.max_steps = max_steps
+        if method not in STIFF_METHODS:
+            raise ParameterError("method", method, "one of " + ", ".join(STIFF_METHODS))
+        self.method = "dopri5" if self.tier == kernels.QUASISTATIC else method
+        # the reduced tier with the arctan law switches to the slow manifold in stick
+        self.hybrid = self.tier == kernels.REDUCED and self.plan.law == "arctan" and method == "radau"
+        self.phase = hybrid.INERTIAL
+        self.yq = np.zeros(4)
+        self.hq = 1e-6
+        self.h = 1e-6 if self.tier == kernels.QUASISTATIC else 1e-7
+        self.mode = kernels.MODE_AUTO
+        self.samples = 0  # index of the last sample delivered; sample 0 is the start
+        self.e0 = kernels.mechanical_energy(self.tier, self.y, self.k)
+        self.seconds = 0.0  # integrator wall time (s)
+        self.largest_depth = float(self.y[1] if self.tier == kernels.QUASISTATIC else self.y[2])
+        self.warnings: list[str] = []
+
+    # -- operating point ---------------------------------------------------
+    @property
+    def normal_force(self) -> float:
+        return float(self.k[I_FN])
+
+    @property
+    def drive_speed(self) -> float:
+        return float(self.k[I_VS])
+
+    @property
+    def time(self) -> float:
+        return self.samples / self.sample_rate
+
+    def set_normal_force(self, value):
+        """Change ``F_n`` (N) from the next sample on; ``<= 0`` can pull the tip off.
+
+        Out of contact the reduced tier holds the tip at the surface; a
+        positive ``F_n`` then lands it again (from a 1 pm seed depth, where
+        Eq. 26 draws it in at once).  The quasistatic tier cannot lose
+        contact: a massless tip with no friction has no dynamics.
+        """
+        if not math.isfinite(value):
+            raise ParameterError("normal_force", value, "a finite number (N)")
+        if self.tier == kernels.QUASISTATIC and value <= 0.0:
+            raise ParameterError(
+                "normal_force",
+                value,
+                "> 0 N in the quasistatic tier: losing contact needs the tip's inertia "
+                "(model 'reduced' or 'full')",
+            )
+        self.k[I_FN] = value
+        self.mode = kernels.MODE_AUTO
+        iz = 1 if self.tier == kernels.QUASISTATIC else 2
+        if self.tier != kernels.FULL and value > 0.0 and self.y[iz] <= LANDING_SEED:
+            self.y[iz] = LANDING_SEED
+            if self.hybrid:
+                self.phase = hybrid.INERTIAL
+            self.h = min(self.h, 1e-9)
+
+    def set_drive_speed(self, value):
+        if not math.isfinite(value):
+            raise ParameterError("drive_speed", value, "a finite number (m/s)")
+        # x1 = x - v_s t and x2 = x_dot - v_s are relative to the drive: keep
+        # the tip's speed continuous across the step of v_s
+        if self.tier != kernels.QUASISTATIC:
+            self.y[1] += self.k[I_VS] - value
+        self.k[I_VS] = value
+        self.mode = kernels.MODE_AUTO
+
+    # -- integration -------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """The tier's state now (without the quadratures)."""
+        return self.y[: self.n].copy()
+
+    def advance(self, n_samples: int, include_start=False):
+        """Integrate over the next ``n_samples`` sample periods.
+
+        Returns ``(time, y)``: sample times (s) and the tier's state at them,
+        ``y[:, :n]``; with ``include_start`` the current sample comes first.
+        """
+        n_samples = int(n_samples)
+        if n_samples < 0:
+            raise ParameterError("n_samples", n_samples, "a whole number >= 0")
+        first = self.samples if include_start else self.samples + 1
+        last = self.samples + n_samples
+        t_out = np.arange(first, last + 1, dtype=float)
+        t_out /= self.sample_rate  # k / rate exactly: the last sample is the segment's end
+        y_out = np.empty((t_out.size, self.n))
+        t0 = self.samples / self.sample_rate
+        t1 = last / self.sample_rate
+        k_out = 0
+        if include_start:
+            y_out[0] = self.y[: self.n]
+            k_out = 1
+        tick = time.perf_counter()
+        if t1 > t0:
+            hmax = t1 - t0
+            if self.tier == kernels.QUASISTATIC:
+                status, self.h, k_out, self.mode, _ = dopri.dopri_integrate(
+                    self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol, self.n,
+                    self.h, hmax, self.max_steps, self.stats, self.mode,
+                )  # fmt: skip
+            elif self.hybrid:
+                status, self.h, self.hq, k_out, self.phase = hybrid.reduced_hybrid(
+                    self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
+                    self.max_steps, self.stats, self.phase, hybrid.TAU_SWITCH, self.yq, self.hq,
+                )  # fmt: skip
+            elif self.method == "radau":
+                status, self.h, k_out, _ = radau.radau_integrate(
+                    self.tier, self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol,
+                    self.n, self.h, hmax, self.max_steps, self.stats,
+                )  # fmt: skip
+            else:
+                status, self.h, k_out = rodas.rodas_integrate(
+                    self.tier, self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol,
+                    self.n, self.h, hmax, self.max_steps, self.stats,
+                )  # fmt: skip
+            if status != rodas.OK or k_out != t_out.size:
+                raise SolverError(
+                    f"{self.plan.model} integration failed at t = {t0:.6g}..{t1:.6g} s, "
+                    f"rtol {self.rtol:g}: {rodas.STATUS_TEXT.get(status, 'incomplete output')}"
+                )
+        self.seconds += time.perf_counter() - tick
+        self.samples = last
+        z = y_out[:, 1] if self.tier == kernels.QUASISTATIC else y_out[:, 2]
+        if z.size:
+            zmax = float(z.max())
+            if zmax > self.largest_depth:
+                self.largest_depth = zmax
+        return t_out, y_out
+
+    def columns(self, y_out):
+        """``(x1, x_dot, z)`` from a block of the tier's state (m, m/s, m)."""
+        x1 = y_out[:, 0]
+        if self.tier == kernels.QUASISTATIC:
+            z = y_out[:, 1]
+            v = kernels.quasistatic_speeds(x1, z, self.k)
+        else:
+            z = y_out[:, 2]
+            v = y_out[:, 1] + self.k[I_VS]
+        return x1, v, z
+
+    @property
+    def energy_residual(self) -> float:
+        """``|W - D - (E - E0)| / |W|``: drive work against stored and dissipated energy."""
+        n = self.n
+        work = self.y[n]
+        diss = self.y[n + 1]
+        e1 = kernels.mechanical_energy(self.tier, self.y, self.k)
+        return float(abs(work - diss - (e1 - self.e0)) / max(abs(work), 1e-300))
+
+    def stats_dict(self) -> dict:
+        return {
+            "steps": int(self.stats[0]),
+            "rejected": int(self.stats[1]),
+            "rhs_evaluations": int(self.stats[2]),
+            ("events" if self.tier == kernels.QUASISTATIC else "jacobians"): int(self.stats[3]),
+            "rtol": self.rtol,
+            "method": self.method,
+        }
 
 
 def simulate(
@@ -162,102 +408,91 @@ def simulate(
     perturbation=0.01,
     y0=None,
     max_steps=50_000_000,
+    method="radau",
 ) -> Trajectory:
-    if model not in MODELS:
-        raise ParameterError("model", model, "one of " + ", ".join(MODELS))
+    """Integrate one scene over ``duration`` (s) on the sample grid, from ``t = 0``.
+
+    ``model="auto"`` decides after the fact where the a-priori plan cannot:
+    when steady sliding is unstable it runs the quasistatic tier (the
+    candidate) and a reduced run at a tolerance ten times tighter than the
+    target, measures their difference on the sample grid, and returns the
+    quasistatic run only if that measured inertia error is within the
+    target.  The plan then reports the measured value.
+    """
     if not (duration > 0 and math.isfinite(duration)):
         raise ParameterError("duration", duration, "a finite number > 0 s")
-    if not (1.0 <= sample_rate <= 1e7):
-        raise ParameterError("sample_rate", sample_rate, "a number from 1 to 1e7 Hz")
-    pl = plan(p, normal_force, drive_speed, duration, error_target, model, sample_rate)
-    tier = kernels.TIER_CODES[pl.model]
-    law = material.LAWS[pl.law]
-    k = kernel_vector(p, normal_force, drive_speed, law)
-    if y0 is None:
-        y0 = initial_state(p, normal_force, drive_speed, start, perturbation)
-    y0 = np.asarray(y0, dtype=float)
-    n = kernels.SIZE[tier]
-    if tier == kernels.FULL:
-        ys = y0[:4]
-    elif tier == kernels.REDUCED:
-        ys = y0[:3]
-    else:
-        ys = y0[[0, 2]]
-    y = np.concatenate([ys, [0.0, 0.0]])
-    rtol = rtol if rtol is not None else max(min(error_target * 1e-2, 1e-6), 1e-12)
-    sc = state_scales(p, normal_force, drive_speed)
-    scales = {
-        kernels.FULL: [sc["x1"], sc["v"], sc["z"], sc["v"]],
-        kernels.REDUCED: [sc["x1"], sc["v"], sc["z"]],
-        kernels.QUASISTATIC: [sc["x1"], sc["z"]],
-    }[tier]
-    atol = np.array(scales) * rtol
-    n_out = int(math.floor(duration * sample_rate + 1e-9)) + 1
-    t_out = np.arange(n_out) / sample_rate
-    y_out = np.full((n_out, n + 2), np.nan)
-    stats = np.zeros(rodas.N_STATS, dtype=np.int64)
-    e0 = kernels.mechanical_energy(tier, y, k)
-    t_start = time.perf_counter()
-    if tier == kernels.QUASISTATIC:
-        status, _, k_out, _ = dopri.dopri_integrate(
-            y,
-            0.0,
-            duration,
-            t_out,
-            0,
-            y_out,
-            k,
-            rtol,
-            atol,
-            n,
-            1e-6,
-            duration,
-            max_steps,
-            stats,
-            kernels.MODE_AUTO,
+    if model not in MODELS:
+        raise ParameterError("model", model, "one of " + ", ".join(MODELS))
+    if not (error_target > 0 and math.isfinite(error_target)):
+        raise ParameterError("error_target", error_target, "a finite number > 0")
+    args = (p, normal_force, drive_speed, duration, sample_rate)
+    kw = dict(start=start, perturbation=perturbation, y0=y0, max_steps=max_steps, method=method)
+    if model != "auto":
+        return _simulate_tier(*args, model, rtol, error_target, **kw)
+    pl = plan(p, normal_force, drive_speed, duration, error_target, "auto", sample_rate)
+    if pl.model == "quasistatic" or not pl.reasons[0].startswith("steady sliding is unstable"):
+        return _simulate_tier(*args, pl.model, rtol, error_target, **kw)
+    candidate = _simulate_tier(*args, "quasistatic", rtol, error_target, **kw)
+    check_rtol = min(rtol if rtol is not None else 1.0, max(min(error_target * 0.1, 1e-6), 1e-12))
+    reduced = _simulate_tier(*args, "reduced", check_rtol, error_target, **kw)
+    measured = max(
+        relative_difference(candidate.lateral_force, reduced.lateral_force),
+        relative_difference(candidate.penetration_depth, reduced.penetration_depth),
+    )
+    chosen = candidate if measured <= error_target else reduced
+    chosen.plan.dropped = dict(chosen.plan.dropped)
+    if chosen is candidate:
+        chosen.plan.dropped["tangential inertia"] = measured
+        chosen.plan.reasons.append(
+            f"measured against a reduced run at rtol {check_rtol:g}: inertia costs {measured:.2g} "
+            f"<= target {error_target:g}"
         )
     else:
-        status, _, k_out = rodas.rodas_integrate(
-            tier, y, 0.0, duration, t_out, 0, y_out, k, rtol, atol, n, 1e-7, duration, max_steps, stats
+        chosen.plan.reasons.append(
+            f"measured against the quasistatic tier: dropping inertia would cost {measured:.2g} "
+            f"> target {error_target:g}"
         )
-    seconds = time.perf_counter() - t_start
-    if status != rodas.OK or k_out != n_out or not np.all(np.isfinite(y_out)):
-        raise SolverError(
-            f"{pl.model} integration failed at rtol {rtol:g}: "
-            f"{rodas.STATUS_TEXT.get(status, 'incomplete output')}"
-        )
-    work = y[n]
-    diss = y[n + 1]
-    e1 = kernels.mechanical_energy(tier, y, k)
-    residual = abs(work - diss - (e1 - e0)) / max(abs(work), 1e-300)
-    x1 = y_out[:, 0]
-    if tier == kernels.QUASISTATIC:
-        z = y_out[:, 1]
-        v = kernels.quasistatic_speeds(x1, z, k)
-    else:
-        z = y_out[:, 2]
-        v = y_out[:, 1] + drive_speed
+    chosen.plan.error_target = error_target
+    chosen.seconds = candidate.seconds + reduced.seconds
+    return chosen
+
+
+def relative_difference(a, b) -> float:
+    """Largest ``|a - b|`` relative to the range of ``b`` (1e-3 of its size if ``b`` is flat)."""
+    scale = max(float(np.ptp(b)), 1e-3 * float(np.max(np.abs(b))), 1e-300)
+    return float(np.max(np.abs(a - b)) / scale)
+
+
+def _simulate_tier(
+    p, normal_force, drive_speed, duration, sample_rate, model, rtol, error_target, *, start,
+    perturbation, y0, max_steps, method,
+) -> Trajectory:  # fmt: skip
+    run = Run(
+        p, normal_force, drive_speed, model, sample_rate, rtol, error_target, start, perturbation, y0,
+        duration, max_steps, method,
+    )  # fmt: skip
+    n_out = int(math.floor(duration * sample_rate + 1e-9))
+    t_out, y_out = run.advance(n_out, include_start=True)
+    x1, v, z = run.columns(y_out)
     from .scene import domain_warnings
 
-    warnings = domain_warnings(p, float(np.max(z)), what="largest penetration depth")
-    st = {
-        "steps": int(stats[0]),
-        "rejected": int(stats[1]),
-        "rhs_evaluations": int(stats[2]),
-        ("events" if tier == kernels.QUASISTATIC else "jacobians"): int(stats[3]),
-        "rtol": rtol,
-    }
+    pl = run.plan
+    if pl.law == "arctan":
+        # a posteriori: the regularised stress at the slowest speed that occurred
+        v_min = float(np.min(np.abs(v)))
+        key = "exact Bingham stick (arctan, v_c)"
+        pl.dropped[key] = min(1.0, (4 / math.pi**2) * p.crossover_speed / max(v_min, 1e-300))
     return Trajectory(
         time=t_out,
         spring_extension=x1,
         sliding_speed=v,
         penetration_depth=z,
         lateral_force=-p.k_l * x1,
-        plan=pl,
-        energy_residual=float(residual),
-        stats=st,
-        seconds=seconds,
-        warnings=warnings,
+        plan=run.plan,
+        energy_residual=run.energy_residual,
+        stats=run.stats_dict(),
+        seconds=run.seconds,
+        warnings=domain_warnings(p, run.largest_depth, what="largest penetration depth"),
     )
 
 

@@ -17,17 +17,19 @@ from numba import njit
 
 from ..physics.material import ARCTAN
 from ..physics.parameters import I_LAW
+from ..physics.systems import quasistatic_speed
 from .kernels import (
     MODE_AUTO,
     MODE_BACKWARD,
     MODE_FORWARD,
     MODE_STICK,
     QUASISTATIC,
+    inertia_time,
     rhs,
     slip_speed_signed,
     stick_margin,
 )
-from .rodas import MAX_STEPS, NOT_FINITE, OK, S_REJECTED, S_RHS, S_STEPS, STEP_TOO_SMALL, error_norm
+from .rodas import MAX_STEPS, NOT_FINITE, OK, S_REJECTED, S_RHS, S_STEPS, STEP_TOO_SMALL, SWITCHED, error_norm
 from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
 
 S_EVENTS = 3  # reuses the Jacobian slot of the stats array: events located
@@ -87,11 +89,15 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
 
 
 @jit
-def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode):
+def dopri_integrate(
+    y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode, tau_switch=0.0
+):
     """Advance the augmented quasistatic state from ``t0`` to ``t1``.
 
-    Returns ``(status, next_h, next_k_out, mode)``; ``mode`` carries the
-    stick/slip state across calls.
+    Returns ``(status, next_h, next_k_out, mode, t)``; ``mode`` carries the
+    stick/slip state across calls.  With ``tau_switch > 0`` (the arctan
+    law's slow manifold, see ``hybrid``) it stops with status ``SWITCHED``
+    after the first step where the inertia time exceeds ``tau_switch``.
     """
     n = y.size
     f0 = np.empty(n)
@@ -100,24 +106,26 @@ def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hm
     u = np.empty(n)
     tmp = np.empty(n)
     err = np.empty(n)
+    m_out = min(y_out.shape[1], n)
     t = t0
     while k_out < t_out.size and t_out[k_out] <= t0:
         if t_out[k_out] == t0:
-            y_out[k_out, :] = y
+            for i in range(m_out):
+                y_out[k_out, i] = y[i]
         k_out += 1
     if mode == MODE_AUTO and p[I_LAW] != ARCTAN:
         mode = initial_mode(y, p)
     rhs(QUASISTATIC, mode, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
-        return OK, h, k_out, mode
+        return OK, h, k_out, mode, t
     h = min(h, hmax, t1 - t0)
     steps = 0
     while t < t1:
         if steps >= max_steps:
-            return MAX_STEPS, h, k_out, mode
+            return MAX_STEPS, h, k_out, mode, t
         if h <= 1e-14 * max(abs(t), 1e-30):
-            return STEP_TOO_SMALL, h, k_out, mode
+            return STEP_TOO_SMALL, h, k_out, mode, t
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -166,13 +174,13 @@ def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hm
         tn = t1 if last else t + h_used
         while k_out < t_out.size and t_out[k_out] <= tn:
             dense(y, K, h_used, (t_out[k_out] - t) / h_used, tmp)
-            for i in range(n):
+            for i in range(m_out):
                 y_out[k_out, i] = tmp[i]
             k_out += 1
         for i in range(n):
             y[i] = ynew[i]
             if not math.isfinite(y[i]):
-                return NOT_FINITE, h, k_out, mode
+                return NOT_FINITE, h, k_out, mode, t
         t = tn
         if switched:
             if mode == MODE_STICK:
@@ -187,4 +195,8 @@ def dopri_integrate(y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hm
                 f0[i] = K[6, i]
             fac = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e**-0.2))
             h = min(h * fac, hmax)
-    return OK, h, k_out, mode
+        if tau_switch > 0.0:
+            vm = quasistatic_speed(y[0], y[1], p)
+            if inertia_time(vm, y[1], p) > tau_switch:
+                return SWITCHED, h, k_out, mode, t
+    return OK, h, k_out, mode, t

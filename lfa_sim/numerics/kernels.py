@@ -46,6 +46,20 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
 @jit
+def inertia_time(v, z, p):
+    """Relaxation time of the sliding speed at ``(v, z)``: ``m / (A dsigma/dv)`` (s).
+
+    Tiny where the regularised law is steep (``|v|`` near ``v_c``): there the
+    speed sits on its slow manifold and inertia can be dropped exactly.
+    """
+    a = friction_area_k(z, p) if z > Z_FLOOR else 0.0
+    s = stress_slope(v, p)
+    if a <= 0.0 or s <= 0.0:
+        return np.inf
+    return p[I_M] / (a * s)
+
+
+@jit
 def tier_size(tier):
     if tier == FULL:
         return 4

@@ -22,12 +22,14 @@ MAX_STEPS = 1
 STEP_TOO_SMALL = 2
 NOT_FINITE = 3
 SINGULAR = 4
+SWITCHED = 5  # the hybrid driver's phase switch: not a failure
 STATUS_TEXT = {
     OK: "ok",
     MAX_STEPS: "the step limit was reached",
     STEP_TOO_SMALL: "the step size fell below the round-off limit",
     NOT_FINITE: "the solution became non-finite",
     SINGULAR: "the iteration matrix became singular",
+    SWITCHED: "switched phase",
 }
 
 # stats slots
@@ -116,7 +118,8 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
     """Advance ``y`` (augmented state, modified in place) from ``t0`` to ``t1``.
 
     Output times ``t_out[k]`` with ``k >= k_out`` and ``t_out[k] <= t1`` are
-    filled into ``y_out[k]``.  Only the first ``n_ctrl`` components enter the
+    filled into ``y_out[k]``, its first ``y_out.shape[1]`` components (the
+    caller may leave out the quadratures).  Only the first ``n_ctrl`` components enter the
     error control (the quadratures follow).  Returns
     ``(status, next_h, next_k_out)``.
     """
@@ -128,13 +131,18 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
     fu = np.empty(n)
     K = np.empty((6, n))
     J = np.empty((n, n))
-    M = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
+    M = np.empty((n_ctrl, n_ctrl))
+    piv = np.empty(n_ctrl, dtype=np.int64)
     tmp = np.empty(n)
+    m_out = min(y_out.shape[1], n)
+    c1 = np.empty(m_out)
+    c2 = np.empty(m_out)
+    c3 = np.empty(m_out)
     t = t0
     while k_out < t_out.size and t_out[k_out] <= t0:
         if t_out[k_out] == t0:
-            y_out[k_out, :] = y
+            for i in range(m_out):
+                y_out[k_out, i] = y[i]
         k_out += 1
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
@@ -155,8 +163,10 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
         jac(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
         g = 1.0 / (RODAS_GAMMA * h)
-        for i in range(n):
-            for j in range(n):
+        # The quadratures (rows >= n_ctrl) do not feed back: (g I - J) is block
+        # lower triangular, so only the n_ctrl x n_ctrl block is factorised.
+        for i in range(n_ctrl):
+            for j in range(n_ctrl):
                 M[i, j] = -J[i, j]
             M[i, i] += g
         if not lu_factor(M, piv):
@@ -179,7 +189,12 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
                 for j in range(s):
                     acc += RODAS_C[s, j] * K[j, i] / h
                 tmp[i] = acc
-            lu_solve(M, piv, tmp)
+            lu_solve(M, piv, tmp[:n_ctrl])
+            for i in range(n_ctrl, n):
+                acc = tmp[i]
+                for j in range(n_ctrl):
+                    acc += J[i, j] * tmp[j]
+                tmp[i] = acc / g
             for i in range(n):
                 K[s, i] = tmp[i]
                 if not math.isfinite(tmp[i]):
@@ -201,12 +216,19 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
         rhs(tier, 2, t + h, ynew, p, f1)
         stats[S_RHS] += 1
         tn = t1 if last else t + h
-        while k_out < t_out.size and t_out[k_out] <= tn:
-            theta = (t_out[k_out] - t) / h
-            hermite(y, f0, ynew, f1, h, theta, tmp)
-            for i in range(n):
-                y_out[k_out, i] = tmp[i]
-            k_out += 1
+        if k_out < t_out.size and t_out[k_out] <= tn:
+            # cubic Hermite in Horner form, coefficients once per step
+            for i in range(m_out):
+                d = ynew[i] - y[i]
+                c1[i] = h * f0[i]
+                c2[i] = 3.0 * d - 2.0 * h * f0[i] - h * f1[i]
+                c3[i] = -2.0 * d + h * f0[i] + h * f1[i]
+            inv_h = 1.0 / h
+            while k_out < t_out.size and t_out[k_out] <= tn:
+                th = (t_out[k_out] - t) * inv_h
+                for i in range(m_out):
+                    y_out[k_out, i] = y[i] + th * (c1[i] + th * (c2[i] + th * c3[i]))
+                k_out += 1
         for i in range(n):
             y[i] = ynew[i]
             f0[i] = f1[i]

@@ -58,3 +58,32 @@ DOPRI_P = np.array(
         [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
     ]
 )
+
+
+def _radau_iia():
+    """Radau IIA, 3 stages (order 5), built from its collocation nodes.
+
+    ``A[i, j] = integral_0^{c_i} l_j``, with ``l_j`` the Lagrange basis on the
+    nodes ``c``; ``P = V^{-1}`` with ``V[i, k] = c_i^(k+1)`` turns the stage
+    increments ``Z`` into the collocation polynomial
+    ``y(t + theta h) = y + sum_k (P Z)_k theta^(k+1)`` (the dense output).
+    The error estimate is Hairer & Wanner's for RADAU5: ``E`` and the real
+    eigenvalue ``MU`` of ``A^{-1}``.
+    """
+    s6 = np.sqrt(6.0)
+    c = np.array([(4.0 - s6) / 10.0, (4.0 + s6) / 10.0, 1.0])
+    A = np.empty((3, 3))
+    for j in range(3):
+        others = [c[m] for m in range(3) if m != j]
+        lj = np.poly1d(np.poly(others) / np.prod([c[j] - o for o in others]))
+        Lj = lj.integ()
+        for i in range(3):
+            A[i, j] = Lj(c[i]) - Lj(0.0)
+    V = np.vander(c, 4, increasing=True)[:, 1:]
+    P = np.linalg.inv(V)
+    E = np.array([-13.0 - 7.0 * s6, -13.0 + 7.0 * s6, -1.0]) / 3.0
+    mu = 3.0 + 3.0 ** (2.0 / 3.0) - 3.0 ** (1.0 / 3.0)
+    return A, c, P, E, mu
+
+
+RADAU_A, RADAU_C, RADAU_P, RADAU_E, RADAU_MU = _radau_iia()

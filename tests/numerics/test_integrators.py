@@ -135,3 +135,50 @@ def test_solver_failure_is_an_error_not_a_truncated_trace():
 
     with pytest.raises(SolverError):
         simulate(Parameters(), 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-6, max_steps=10)
+
+
+def test_radau_tableau_is_the_order_5_collocation_method():
+    A, c = tableaus.RADAU_A, tableaus.RADAU_C
+    b = A[-1]  # stiffly accurate: the last stage is the solution
+    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
+    for k in range(5):  # quadrature of order 2s - 1 = 5
+        assert b @ c**k == pytest.approx(1 / (k + 1), rel=1e-13)
+    for k in range(3):  # stage order 3 (the collocation conditions C(3))
+        np.testing.assert_allclose(A @ c**k, c ** (k + 1) / (k + 1), rtol=1e-13)
+    # the dense output interpolates the stages: V P = I with V[i, k] = c_i^(k+1)
+    V = np.vander(c, 4, increasing=True)[:, 1:]
+    np.testing.assert_allclose(V @ tableaus.RADAU_P, np.eye(3), atol=1e-13)
+    # the real eigenvalue of A^-1 used by the error estimate
+    lam = np.linalg.eigvals(np.linalg.inv(A))
+    assert np.min(np.abs(lam - tableaus.RADAU_MU)) < 1e-12
+
+
+def test_radau_and_rodas_agree_on_the_fig6_cycle():
+    p = Parameters()
+    a = simulate(p, 7.2e-3, 28e-6, 3.0, model="reduced", rtol=1e-10, method="radau")
+    b = simulate(p, 7.2e-3, 28e-6, 3.0, model="reduced", rtol=1e-11, method="rodas")
+    assert np.max(np.abs(a.lateral_force - b.lateral_force)) < 1e-6 * np.ptp(b.lateral_force)
+    assert np.max(np.abs(a.penetration_depth - b.penetration_depth)) < 1e-6 * np.ptp(b.penetration_depth)
+
+
+def test_radau_error_tracks_the_tolerance():
+    """Global error against the independent reference shrinks with rtol (no order collapse)."""
+    p = Parameters()
+    fn, vs = 7.2e-3, 40e-6
+    y0 = initial_state(p, fn, vs)
+    t_out = np.arange(20001) / 1e4
+    sc = state_scales(p, fn, vs)
+    ref = radau_reference(
+        kernel_vector(p, fn, vs, material.ARCTAN),
+        y0,
+        2.0,
+        t_out,
+        1e-12,
+        np.array([sc["x1"], sc["v"], sc["z"]]) * 1e-12,
+    )
+    errs = []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        tr = simulate(p, fn, vs, 2.0, model="reduced", rtol=rtol, y0=y0)
+        errs.append(np.max(np.abs(tr.lateral_force + p.k_l * ref[0])) / np.ptp(p.k_l * ref[0]))
+    assert errs[0] > 10 * errs[1] > 100 * errs[2]
+    assert errs[2] < 1e-7

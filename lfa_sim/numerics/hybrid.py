@@ -1,0 +1,95 @@
+"""The reduced tier with a regularised law: inertial phases and slow-manifold phases.
+
+With the arctan law the speed relaxes on ``tau = m / (A dsigma/dv)``; near
+stick (``|v|`` within a few ``v_c``) that time is ``~ m v_c / (sigma0 A)``,
+down to 1e-20 s for ``v_c = 1e-17 m/s``.  No step-size controller can follow
+a Newton iteration through a nonlinearity that sharp, and none needs to: on
+that scale the speed *is* its quasistatic value, the root of the x force
+balance (the slow manifold), and dropping inertia there costs a relative
+error of order ``tau`` over the time scale of the motion.
+
+So a run alternates:
+
+* **inertial** phases: Radau IIA on Eq. (26), until a step ends with the
+  inertia time below ``tau_switch / 10`` at both the actual speed and the
+  manifold speed;
+* **manifold** phases: DOPRI5 on the quasistatic tier with the same law,
+  until the inertia time at the manifold speed exceeds ``tau_switch``; the
+  speed then re-enters the inertial phase on the manifold.
+
+On entry the kinetic energy of the (negligible) speed difference is booked
+as dissipated, so the energy balance stays exact.  ``tau_switch`` defaults
+to 1 ns, five orders below the 10 kHz sample period.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..physics.parameters import I_M, I_VS
+from ..physics.systems import quasistatic_speed
+from .dopri import dopri_integrate
+from .kernels import MODE_AUTO, REDUCED
+from .radau import radau_integrate
+from .rodas import OK, SWITCHED
+
+INERTIAL = 0
+MANIFOLD = 1
+TAU_SWITCH = 1e-9  # s
+
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@jit
+def reduced_hybrid(
+    y, t0, t1, t_out, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch, yq, hq
+):
+    """Advance the augmented reduced state ``y = (x1, x2, z, W, D)`` from ``t0`` to ``t1``.
+
+    ``yq`` (4) holds the manifold state ``(x1, z, W, D)`` across calls while
+    ``phase == MANIFOLD``; ``h``/``hq`` are the step sizes of the two phases.
+    Returns ``(status, h, hq, k_out, phase)``; ``y_out`` gets ``(x1, x2, z)``.
+    """
+    vs = p[I_VS]
+    m = p[I_M]
+    atol_q = np.empty(2)
+    atol_q[0] = atol[0]
+    atol_q[1] = atol[2]
+    t = t0
+    while True:
+        if phase == INERTIAL:
+            status, h, k_out, t = radau_integrate(
+                REDUCED, y, t, t1, t_out, k_out, y_out, p, rtol, atol, 3, h, hmax, max_steps, stats,
+                tau_switch,
+            )  # fmt: skip
+            if status != SWITCHED:
+                return status, h, hq, k_out, phase
+            v = y[1] + vs
+            vm = quasistatic_speed(y[0], y[2], p)
+            yq[0] = y[0]
+            yq[1] = y[2]
+            yq[2] = y[3]
+            yq[3] = y[4] + 0.5 * m * (v * v - vm * vm)
+            phase = MANIFOLD
+        else:
+            k0 = k_out
+            status, hq, k_out, _, t = dopri_integrate(
+                yq, t, t1, t_out, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, hq, hmax, max_steps, stats,
+                MODE_AUTO, tau_switch,
+            )  # fmt: skip
+            for k in range(k0, k_out):
+                y_out[k, 1] = quasistatic_speed(y_out[k, 0], y_out[k, 2], p) - vs
+            vm = quasistatic_speed(yq[0], yq[1], p)
+            y[0] = yq[0]
+            y[1] = vm - vs
+            y[2] = yq[1]
+            y[3] = yq[2]
+            y[4] = yq[3] - 0.5 * m * vm * vm
+            if status != SWITCHED:
+                return status, h, hq, k_out, phase
+            phase = INERTIAL
+            h = tau_switch  # restart the inertial phase on the scale it resolves
+
+
+__all__ = ["reduced_hybrid", "INERTIAL", "MANIFOLD", "TAU_SWITCH", "OK"]

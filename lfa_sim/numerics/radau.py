@@ -1,0 +1,292 @@
+"""Radau IIA of order 5 (three-stage collocation), compiled, for the inertial tiers.
+
+L-stable and stiffly accurate like RODAS4, but with stage order 3: on the
+slip phase of a stick-slip cycle, where the depth falls to a few nm and the
+speed rises a hundredfold within milliseconds, it keeps its order where the
+Rosenbrock method loses it, and so needs far fewer steps at tight tolerances.
+
+The stage equations are solved by simplified Newton iterations on the full
+``3n x 3n`` system ``(I - h A (x) J) dZ = -Z + h (A (x) I) F(Z)``; with
+``n <= 4`` that is a 12 x 12 LU at most, cheaper to write and to trust than
+the transformed complex form.  The Jacobian is analytic and fresh every
+step.  The energy quadratures (components ``>= n_ctrl``) do not feed back, so
+their stage increments follow explicitly from the converged stages.
+
+Error estimate and step control follow Hairer & Wanner (RADAU5): the
+embedded estimate ``(mu/h I - J)^{-1} (f0 + sum_i E_i Z_i / h)``, refined
+once after a rejection, the step factor ``0.9 (2k_max+1)/(2k_max+k)
+err^(-1/4)`` and Gustafsson's predictive controller.  Dense output is the
+collocation polynomial (uniformly of order 3 + 1 within the step).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..physics.parameters import I_VS
+from ..physics.systems import quasistatic_speed
+from .kernels import inertia_time, jac, rhs
+from .rodas import (
+    MAX_STEPS,
+    N_STATS,
+    NOT_FINITE,
+    OK,
+    S_JAC,
+    S_REJECTED,
+    S_RHS,
+    S_STEPS,
+    SINGULAR,
+    STEP_TOO_SMALL,
+    SWITCHED,
+    lu_factor,
+    lu_solve,
+)
+from .tableaus import RADAU_A, RADAU_C, RADAU_E, RADAU_MU, RADAU_P
+
+NEWTON_MAXITER = 10
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+__all__ = ["radau_integrate", "N_STATS", "MAX_STEPS", "STEP_TOO_SMALL", "SINGULAR"]
+
+
+@jit
+def _norm(v, scale, n):
+    s = 0.0
+    for i in range(n):
+        e = v[i] / scale[i]
+        s += e * e
+    return math.sqrt(s / n)
+
+
+@jit
+def radau_integrate(
+    tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, tau_switch=0.0
+):
+    """Advance ``y`` (augmented state, in place) from ``t0`` to ``t1``; as ``rodas_integrate``.
+
+    With ``tau_switch > 0`` (reduced tier, arctan law) it stops early with
+    status ``SWITCHED`` after the first step that ends with the speed on its
+    slow manifold (inertia time below ``tau_switch / 10``).  Returns
+    ``(status, next_h, next_k_out, t)``.
+    """
+    n = y.size
+    nc = n_ctrl
+    N = 3 * nc
+    m_out = min(y_out.shape[1], n)
+    f0 = np.empty(n)
+    u = np.empty(n)
+    Z = np.zeros((3, n))
+    F = np.empty((3, n))
+    Q = np.zeros((3, n))  # collocation polynomial of the last accepted step
+    J = np.empty((n, n))
+    M = np.empty((N, N))
+    piv = np.empty(N, dtype=np.int64)
+    Me = np.empty((nc, nc))
+    pive = np.empty(nc, dtype=np.int64)
+    G = np.empty(N)
+    err = np.empty(nc)
+    ZE = np.empty(nc)
+    fe = np.empty(n)
+    scale = np.empty(nc)
+    ynew = np.empty(n)
+    t = t0
+    while k_out < t_out.size and t_out[k_out] <= t0:
+        if t_out[k_out] == t0:
+            for i in range(m_out):
+                y_out[k_out, i] = y[i]
+        k_out += 1
+    rhs(tier, 2, t, y, p, f0)
+    stats[S_RHS] += 1
+    if t1 <= t0:
+        return OK, h, k_out, t
+    h = min(h, hmax, t1 - t0)
+    newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
+    have_q = False
+    h_prev = h
+    h_old = -1.0  # for the predictive controller
+    err_old = -1.0
+    rejected = False
+    newton_failed = False  # then the next accepted step does not grow
+    steps = 0
+    while t < t1:
+        if steps >= max_steps:
+            return MAX_STEPS, h, k_out, t
+        if h <= 1e-14 * max(abs(t), 1e-30):
+            return STEP_TOO_SMALL, h, k_out, t
+        last = False
+        if t + 1.01 * h >= t1:
+            h = t1 - t
+            last = True
+        jac(tier, 2, t, y, p, J)
+        stats[S_JAC] += 1
+        # Newton matrix I - h A (x) J  (physical block only)
+        for bi in range(3):
+            for bj in range(3):
+                a = h * RADAU_A[bi, bj]
+                for r in range(nc):
+                    for c in range(nc):
+                        M[bi * nc + r, bj * nc + c] = -a * J[r, c]
+            for r in range(nc):
+                M[bi * nc + r, bi * nc + r] += 1.0
+        if not lu_factor(M, piv):
+            return SINGULAR, h, k_out, t
+        g = RADAU_MU / h
+        for r in range(nc):
+            for c in range(nc):
+                Me[r, c] = -J[r, c]
+            Me[r, r] += g
+        if not lu_factor(Me, pive):
+            return SINGULAR, h, k_out, t
+        for r in range(nc):
+            scale[r] = atol[r] + abs(y[r]) * rtol
+        # starting guess: the previous collocation polynomial, extrapolated
+        for i in range(3):
+            if have_q:
+                th = 1.0 + RADAU_C[i] * h / h_prev
+                for r in range(n):
+                    Z[i, r] = th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r])) - (Q[0, r] + Q[1, r] + Q[2, r])
+            else:
+                for r in range(n):
+                    Z[i, r] = 0.0
+        converged = False
+        rate = -1.0
+        dn_old = -1.0
+        n_iter = 0
+        for it in range(NEWTON_MAXITER):
+            n_iter = it + 1
+            finite = True
+            for i in range(3):
+                for r in range(n):
+                    u[r] = y[r] + Z[i, r]
+                rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
+                for r in range(n):
+                    F[i, r] = fe[r]
+                    if not math.isfinite(fe[r]):
+                        finite = False
+            stats[S_RHS] += 3
+            if not finite:
+                break
+            for i in range(3):
+                for r in range(nc):
+                    acc = -Z[i, r]
+                    for j in range(3):
+                        acc += h * RADAU_A[i, j] * F[j, r]
+                    G[i * nc + r] = acc
+            lu_solve(M, piv, G)
+            s = 0.0
+            for i in range(3):
+                for r in range(nc):
+                    e = G[i * nc + r] / scale[r]
+                    s += e * e
+            dn = math.sqrt(s / N)
+            if not math.isfinite(dn):
+                break
+            if dn_old > 0.0:
+                rate = dn / dn_old
+            if rate >= 0.0 and (
+                rate >= 1.0 or rate ** (NEWTON_MAXITER - it) / (1.0 - rate) * dn > newton_tol
+            ):
+                break  # diverging, or too slow to converge in the iterations left
+            for i in range(3):
+                for r in range(nc):
+                    Z[i, r] += G[i * nc + r]
+            if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
+                converged = True
+                break
+            dn_old = dn
+        steps += 1
+        stats[S_STEPS] += 1
+        if not converged:
+            stats[S_REJECTED] += 1
+            h *= 0.5
+            have_q = False
+            rejected = True
+            newton_failed = True
+            continue
+        # the quadratures: explicit from the converged stages
+        for i in range(3):
+            for r in range(nc, n):
+                acc = 0.0
+                for j in range(3):
+                    acc += h * RADAU_A[i, j] * F[j, r]
+                Z[i, r] = acc
+        for r in range(n):
+            ynew[r] = y[r] + Z[2, r]
+        # embedded error estimate
+        for r in range(nc):
+            acc = 0.0
+            for i in range(3):
+                acc += RADAU_E[i] * Z[i, r]
+            ZE[r] = acc / h
+            err[r] = f0[r] + ZE[r]
+            scale[r] = atol[r] + max(abs(y[r]), abs(ynew[r])) * rtol
+        lu_solve(Me, pive, err)
+        en = _norm(err, scale, nc)
+        if en > 1.0 and (steps == 1 or rejected):
+            for r in range(n):
+                u[r] = y[r]
+            for r in range(nc):
+                u[r] += err[r]
+            rhs(tier, 2, t, u, p, fe)
+            stats[S_RHS] += 1
+            for r in range(nc):
+                err[r] = fe[r] + ZE[r]
+            lu_solve(Me, pive, err)
+            en = _norm(err, scale, nc)
+        if not math.isfinite(en):
+            en = 1e10
+        safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+        if en > 1.0:
+            stats[S_REJECTED] += 1
+            h *= max(0.2, safety * en**-0.25)
+            have_q = False
+            rejected = True
+            continue
+        # accepted: collocation polynomial, output, advance
+        for k in range(3):
+            for r in range(n):
+                acc = 0.0
+                for i in range(3):
+                    acc += RADAU_P[k, i] * Z[i, r]
+                Q[k, r] = acc
+        tn = t1 if last else t + h
+        inv_h = 1.0 / h
+        while k_out < t_out.size and t_out[k_out] <= tn:
+            th = (t_out[k_out] - t) * inv_h
+            for r in range(m_out):
+                y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
+            k_out += 1
+        for r in range(n):
+            if not math.isfinite(ynew[r]):
+                return NOT_FINITE, h, k_out, t
+            y[r] = ynew[r]
+        rhs(tier, 2, tn, y, p, f0)
+        stats[S_RHS] += 1
+        t = tn
+        have_q = True
+        h_prev = h
+        if en == 0.0:
+            factor = 10.0
+        else:
+            factor = min(10.0, safety * en**-0.25)
+            if h_old > 0.0 and err_old > 0.0 and not rejected:
+                pred = h / h_old * (err_old / en) ** 0.25
+                factor = min(factor, safety * pred * en**-0.25) if pred < 1.0 else factor
+        if newton_failed:
+            factor = min(factor, 1.0)
+            newton_failed = False
+        factor = max(factor, 0.2)
+        h_old = h
+        err_old = max(en, 1e-10)
+        rejected = False
+        h = min(h * factor, hmax)
+        if tau_switch > 0.0:
+            v = y[1] + p[I_VS]
+            if inertia_time(v, y[2], p) < 0.1 * tau_switch:
+                vm = quasistatic_speed(y[0], y[2], p)
+                if inertia_time(vm, y[2], p) < 0.1 * tau_switch:
+                    return SWITCHED, h, k_out, t
+    return OK, h, k_out, t
