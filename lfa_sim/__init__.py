@@ -6,6 +6,10 @@ the instrument around it, and a hardware-style interface.  SI units inside.
 
 __version__ = "0.1.0"
 
+from . import _cache  # noqa: E402
+
+_cache.configure()  # before any kernel is compiled
+
 from .errors import LfaSimError, ParameterError, SolverError  # noqa: E402
 from .physics.parameters import Parameters  # noqa: E402
 from .scene import make_parameters  # noqa: E402

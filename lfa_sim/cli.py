@@ -584,11 +584,16 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser(
         "figures",
         help="regenerate the paper's figures into a folder",
-        description="Regenerate Figs. 7 and 8(a-d) of the paper (and the trajectory "
-        "figures, where available) as PNG files.",
+        description="Regenerate Figs. 7, 8(a-d), 9 and 10 of the paper as PNG files "
+        "(Figs. 9 and 10 integrate Eq. (26): about a second).",
     )
     f.add_argument("--out", default="docs", help="output folder (default docs)")
-    f.add_argument("--only", action="append", help="only these figures (e.g. fig7, fig8a)")
+    f.add_argument(
+        "--only",
+        nargs="+",
+        action="extend",
+        help="only these figures: fig7, fig8a-fig8d, fig9, fig10 (space-separated, repeatable)",
+    )
     f.add_argument("--json", action="store_true", help="print machine-readable JSON")
     f.set_defaults(func=cmd_figures)
     return ap

@@ -123,10 +123,99 @@ def fig8(path: str, key: str, p: Parameters | None = None, points=(300, 240)):
     return plot_stability_map(path, p, maps, name, title=f"Fig. 8{title}")
 
 
+#: Fig. 9: phase portraits {x1, z} around (7.2 mN, 28 um/s), one parameter varied per panel
+FIG9_PANELS = (
+    ("k_l", "k_l (N/m)", (100.0, 137.0, 200.0)),
+    ("R", "R (µm)", (3e-6, 4e-6, 6e-6)),
+    ("drive_speed", "v_s (µm/s)", (20e-6, 28e-6, 40e-6)),
+    ("normal_force", "F_n (mN)", (5e-3, 7.2e-3, 10e-3)),
+)
+#: Fig. 10: F_l(t) at 7.2 mN for three drive speeds, and at 28 um/s for three loads
+FIG10_SPEEDS = (40e-6, 20e-6, 10e-6)
+FIG10_LOADS = (1.5e-3, 3e-3, 7.2e-3)
+
+
+def _fig9_run(key, value, duration):
+    from .trajectory import simulate
+
+    p = Parameters()
+    fn, vs = 7.2e-3, 28e-6
+    if key == "normal_force":
+        fn = value
+    elif key == "drive_speed":
+        vs = value
+    else:
+        p = p.with_(**{key: value})
+    return simulate(p, fn, vs, duration, model="reduced", rtol=1e-8)
+
+
+def _label(key, value):
+    scale = {"k_l": 1.0, "R": 1e6, "drive_speed": UM_S, "normal_force": MN}[key]
+    return f"{value * scale:g}"
+
+
+def fig9(path: str, duration=20.0):
+    """Phase portraits {x1, z} of Eq. (26): transient (thin) and the last half (thick)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8), dpi=110)
+    for ax, (key, name, values) in zip(axes.flat, FIG9_PANELS):
+        for value in values:
+            tr = _fig9_run(key, value, duration)
+            half = tr.time.size // 2
+            (line,) = ax.plot(tr.penetration_depth * 1e6, tr.spring_extension * 1e6, lw=0.4, alpha=0.5)
+            ax.plot(
+                tr.penetration_depth[half:] * 1e6,
+                tr.spring_extension[half:] * 1e6,
+                lw=1.2,
+                color=line.get_color(),
+                label=f"{name.split(' ')[0]} = {_label(key, value)}",
+            )
+        ax.set_xlabel("depth z = $x_3$ (µm)")
+        ax.set_ylabel("spring extension $x_1$ (µm)")
+        ax.set_title(f"varying {name}", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Fig. 9: phase portraits of Eq. (26) around F_n = 7.2 mN, v_s = 28 µm/s", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def fig10(path: str, duration=20.0):
+    """F_l(t) of Eq. (26): (a)-(c) 7.2 mN at 40, 20, 10 um/s; (d) 28 um/s at three loads."""
+    from .trajectory import analyse, simulate
+
+    plt = _plt()
+    p = Parameters()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), dpi=110, sharex=True)
+    for ax, vs in zip(axes[:3], FIG10_SPEEDS):
+        tr = simulate(p, 7.2e-3, vs, duration, model="reduced", rtol=1e-8)
+        a = analyse(tr)
+        ax.plot(tr.time, tr.lateral_force * MN, lw=0.7)
+        ax.set_ylabel("$F_l$ (mN)")
+        ax.set_title(f"F_n = 7.2 mN, v_s = {vs * UM_S:g} µm/s: {a['regime']}", fontsize=9)
+    for fn in FIG10_LOADS:
+        tr = simulate(p, fn, 28e-6, duration, model="reduced", rtol=1e-8)
+        a = analyse(tr)
+        axes[3].plot(tr.time, tr.lateral_force * MN, lw=0.7, label=f"{fn * MN:g} mN: {a['regime']}")
+    axes[3].set_title("v_s = 28 µm/s", fontsize=9)
+    axes[3].set_ylabel("$F_l$ (mN)")
+    axes[3].set_xlabel("time (s)")
+    axes[3].legend(fontsize=7, loc="upper right")
+    fig.suptitle("Fig. 10: lateral force of Eq. (26), Table I parameters", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def paper_figures(folder: str, which=None):
     jobs = {"fig7": lambda path: fig7(path)}
     for key in FIG8_FAMILIES:
         jobs[key] = lambda path, key=key: fig8(path, key)
+    jobs["fig9"] = lambda path: fig9(path)
+    jobs["fig10"] = lambda path: fig10(path)
     unknown = set(which or []) - set(jobs)
     if unknown:
         raise LfaSimError(f"unknown figure(s) {sorted(unknown)}: expected some of {sorted(jobs)}")

@@ -107,6 +107,7 @@ def dopri_integrate(
     tmp = np.empty(n)
     err = np.empty(n)
     m_out = min(y_out.shape[1], n)
+    C = np.empty((4, n))
     t = t0
     while k_out < t_out.size and t_out[k_out] <= t0:
         if t_out[k_out] == t0:
@@ -172,11 +173,20 @@ def dopri_integrate(
         else:
             h_used = h
         tn = t1 if last else t + h_used
-        while k_out < t_out.size and t_out[k_out] <= tn:
-            dense(y, K, h_used, (t_out[k_out] - t) / h_used, tmp)
+        if k_out < t_out.size and t_out[k_out] <= tn:
+            # the quartic continuous extension, coefficients once per step (Horner)
             for i in range(m_out):
-                y_out[k_out, i] = tmp[i]
-            k_out += 1
+                for j in range(4):
+                    acc = 0.0
+                    for st in range(7):
+                        acc += K[st, i] * DOPRI_P[st, j]
+                    C[j, i] = h_used * acc
+            inv_h = 1.0 / h_used
+            while k_out < t_out.size and t_out[k_out] <= tn:
+                th = (t_out[k_out] - t) * inv_h
+                for i in range(m_out):
+                    y_out[k_out, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
+                k_out += 1
         for i in range(n):
             y[i] = ynew[i]
             if not math.isfinite(y[i]):

@@ -78,8 +78,10 @@ def reduced_hybrid(
                 yq, t, t1, t_out, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, hq, hmax, max_steps, stats,
                 MODE_AUTO, tau_switch,
             )  # fmt: skip
+            vg = -1.0
             for k in range(k0, k_out):
-                y_out[k, 1] = quasistatic_speed(y_out[k, 0], y_out[k, 2], p) - vs
+                vg = quasistatic_speed(y_out[k, 0], y_out[k, 2], p, vg)
+                y_out[k, 1] = vg - vs
             vm = quasistatic_speed(yq[0], yq[1], p)
             y[0] = yq[0]
             y[1] = vm - vs

@@ -86,8 +86,10 @@ def qs_speed_mode(x1, z, p, mode):
 def quasistatic_speeds(x1, z, p):
     """Sliding speeds of the quasistatic tier along a trajectory (m/s)."""
     out = np.empty(x1.size)
+    v = -1.0
     for i in range(x1.size):
-        out[i] = quasistatic_speed(x1[i], z[i], p)
+        v = quasistatic_speed(x1[i], z[i], p, v)
+        out[i] = v
     return out
 
 

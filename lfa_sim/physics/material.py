@@ -63,12 +63,13 @@ def stress_slope(v, p):
 
 
 @kernel
-def speed_for_stress(s, p):
+def speed_for_stress(s, p, guess=-1.0):
     """Sliding speed (m/s) at which the law carries stress ``s`` (Pa).
 
     The inverse of :func:`stress`.  For Bingham, ``|s| <= sigma0`` gives 0
     exactly (stick).  For the arctan law, a safeguarded Newton iteration on
-    the monotone stress curve, converged to machine precision.
+    the monotone stress curve, converged to machine precision; ``guess``
+    (a speed magnitude, m/s) warm-starts it when it lies in the bracket.
     """
     sigma0 = p[I_SIGMA0]
     visc = p[I_ETA] / p[I_L]
@@ -87,11 +88,14 @@ def speed_for_stress(s, p):
     hi = target / visc
     a = 0.5 * math.pi / p[I_VC]
     v = 0.5 * (lo + hi)
-    # A good start when the yield part dominates: invert the arctan alone.
+    v0 = -1.0
     if target < sigma0:
+        # the best start when the yield part dominates: invert the arctan alone
         v0 = math.tan(0.5 * math.pi * target / sigma0) / a
-        if lo < v0 < hi:
-            v = v0
+    if lo < v0 < hi:
+        v = v0
+    elif lo < guess < hi:
+        v = guess  # warm start: along a trajectory the previous sample's speed
     for _ in range(200):
         f = (2.0 / math.pi) * sigma0 * math.atan(a * v) + visc * v - target
         if f > 0.0:
@@ -99,10 +103,14 @@ def speed_for_stress(s, p):
         else:
             lo = v
         df = (2.0 / math.pi) * sigma0 * a / (1.0 + (a * v) ** 2) + visc
-        vn = v - f / df
+        step = f / df
+        if abs(step) <= 1e-15 * abs(v):
+            v -= step  # converged: test before the safeguard, which a round-off step can trip
+            break
+        vn = v - step
         if not (lo < vn < hi):
             vn = 0.5 * (lo + hi)
-        if abs(vn - v) <= 1e-15 * abs(vn) or hi - lo <= 1e-15 * hi:
+        if hi - lo <= 1e-15 * hi:
             v = vn
             break
         v = vn

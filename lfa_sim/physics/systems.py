@@ -168,17 +168,18 @@ def reduced_jac(t, y, p, out):
 # (c) quasistatic: m -> 0 of (b)
 # ----------------------------------------------------------------------------
 @kernel
-def quasistatic_speed(x1, z, p):
+def quasistatic_speed(x1, z, p, guess=-1.0):
     """Sliding speed ``x_dot`` (m/s) from the x force balance with ``m = 0``.
 
     ``k_l (v_s t - x) = sigma_x(x_dot) (A_rx + c A_rz)``, solved through the
     inverse of the constitutive law; exactly 0 in Bingham stick.  Out of
     contact (``z <= Z_FLOOR``) there is nothing to balance: returns the
-    drive speed (the spring is relaxed, see the module notes).
+    drive speed (the spring is relaxed, see the module notes).  ``guess``:
+    a nearby speed (m/s) to warm-start the arctan inversion.
     """
     if z <= Z_FLOOR:
         return p[I_VS]
-    return speed_for_stress(-p[I_KL] * x1 / friction_area_k(z, p), p)
+    return speed_for_stress(-p[I_KL] * x1 / friction_area_k(z, p), p, abs(guess))
 
 
 @kernel
