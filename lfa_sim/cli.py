@@ -394,6 +394,185 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _progress(total: float, enabled: bool):
+    """A tqdm bar in simulated seconds on stderr, or a no-op."""
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="s", desc="simulating", file=sys.stderr, leave=False)
+
+
+def cmd_run(args) -> int:
+    from . import measure, scenes
+    from .engine import CHANNEL_UNITS, FLAG_NAMES
+
+    sc = scenes.load(args.scene)
+    if args.set:
+        sc = _scene_overrides(sc, args.set)
+    duration = _positive("--duration", args.duration, "s")
+    if args.out:
+        ext = os.path.splitext(args.out)[1].lower()
+        if ext not in (".h5", ".hdf5", ".csv", ".png"):
+            raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
+    eng = sc.engine()
+    compile_s = eng.warm_up()
+    rate = eng.sample_rate
+    n_total = int(round(duration * rate))
+    keep_from = n_total // 2
+    bar = _progress(duration, not args.json and sys.stderr.isatty() and duration >= 5)
+    writer = _RunWriter(args.out, sc, CHANNEL_UNITS) if args.out else None
+    kept = []
+    flags = 0
+    done = 0
+    t0 = time.perf_counter()
+    try:
+        for block in eng.run(duration):
+            if writer:
+                writer.add(block)
+            if done + block.n > keep_from:
+                start = max(0, keep_from - done)
+                kept.append({k: v[start:] for k, v in block.data.items()})
+            flags |= int(np.bitwise_or.reduce(block.data["flags"].astype(np.int64)))
+            done += block.n
+            if bar:
+                bar.update(block.n / rate)
+    finally:
+        if bar:
+            bar.close()
+        if writer:
+            writer.close()
+    wall = time.perf_counter() - t0
+    half = {k: np.concatenate([b[k] for b in kept]) for k in kept[0]}
+    reg = measure.regime(half["lateral_force"], rate, whole=True)
+    payload = {
+        "scene": sc.name,
+        "duration_s": duration,
+        "samples": n_total,
+        "sample_rate_Hz": rate,
+        "regime": reg["regime"],
+        "period_s": reg["period_s"],
+        "normal_force_setpoint_N": sc.normal_force,
+        "normal_force_excursion_rel": measure.normal_force_excursion(
+            half["normal_force"], sc.normal_force, whole=True
+        ),
+        "lateral_force_min_N": float(half["lateral_force"].min()),
+        "lateral_force_max_N": float(half["lateral_force"].max()),
+        "depth_min_m": float(half["depth"].min()),
+        "depth_max_m": float(half["depth"].max()),
+        "phase": eng.phase,
+        "flags_seen": [name for bit, name in FLAG_NAMES.items() if flags & bit],
+        "realtime_factor": duration / wall,
+        "wall_seconds": wall,
+        "compile_seconds": compile_s,
+        "warnings": eng.warnings,
+    }
+    if args.out:
+        payload["out"] = args.out
+    per = "-" if reg["period_s"] is None else f"{reg['period_s']:.4g} s"
+    lines = [
+        f"scene {sc.name}: {duration:g} s at {rate:g} Hz, {eng.phase} at the end",
+        f"regime (second half, measured): {reg['regime']}   period: {per}",
+        f"  lateral force {payload['lateral_force_min_N']:.5g} .. {payload['lateral_force_max_N']:.5g} N",
+        f"  normal force  setpoint {sc.normal_force:g} N, largest excursion "
+        f"{100 * payload['normal_force_excursion_rel']:.2f} %",
+        f"  depth         {payload['depth_min_m']:.4g} .. {payload['depth_max_m']:.4g} m",
+        f"  {wall:.2f} s of wall time: {payload['realtime_factor']:.0f}x faster than real time",
+    ]
+    lines += [f"  flag seen: {f}" for f in payload["flags_seen"]]
+    lines += [f"  warning: {w}" for w in eng.warnings]
+    if args.out:
+        lines.append(f"wrote {args.out}")
+    _emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def _scene_overrides(sc, assignments):
+    """``--set section.key=value`` on a scene (``contact.R=2e-6``, ``loop.gain=1e-4``)."""
+    from . import scenes
+
+    data = sc.as_dict()
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        parts = name.strip().split(".")
+        if not sep or len(parts) < 2:
+            raise ParameterError(text, text, "SECTION.KEY=VALUE, e.g. loop.gain=1e-4 or contact.R=2e-6")
+        node = data
+        for part in parts[:-1]:
+            if part not in node or not isinstance(node[part], dict):
+                raise ParameterError(name, value, "a section of the scene: " + ", ".join(data))
+            node = node[part]
+        try:
+            node[parts[-1]] = json.loads(
+                value.strip().lower() if value.strip() in ("True", "False") else value
+            )
+        except json.JSONDecodeError:
+            raise ParameterError(name, value, "a number, true or false") from None
+    data.pop("name")
+    data["contact"].pop("k_l", None)
+    return scenes.from_dict(data, sc.name)
+
+
+class _RunWriter:
+    """Streams blocks to .h5 (one resizable dataset per channel, @units) or .csv."""
+
+    def __init__(self, path, sc, units):
+        self.path = path
+        self.ext = os.path.splitext(path)[1].lower()
+        self.units = units
+        self.sc = sc
+        self.blocks = []
+        if self.ext in (".h5", ".hdf5"):
+            import h5py
+
+            self.f = h5py.File(path, "w")
+            self.f.attrs["scene"] = json.dumps(sc.as_dict())
+            self.f.attrs["software"] = f"lfa-sim {__version__}"
+            self.ds = {}
+        elif self.ext == ".csv":
+            self.fh = open(path, "w")
+            self.header = False
+
+    def add(self, block):
+        d = block.data
+        if self.ext in (".h5", ".hdf5"):
+            for k, v in d.items():
+                if k not in self.ds:
+                    self.ds[k] = self.f.create_dataset(
+                        k, data=v, maxshape=(None,), chunks=(min(v.size, 10000),)
+                    )
+                    self.ds[k].attrs["units"] = "s" if k == "time" else self.units[k]
+                else:
+                    ds = self.ds[k]
+                    ds.resize((ds.shape[0] + v.size,))
+                    ds[-v.size :] = v
+        elif self.ext == ".csv":
+            keys = ["time", *self.units]
+            if not self.header:
+                units = {"time": "s", **self.units}
+                self.fh.write(",".join(f"{k}_{units[k].replace('/', '_')}" for k in keys) + "\n")
+                self.header = True
+            np.savetxt(self.fh, np.column_stack([d[k] for k in keys]), delimiter=",", fmt="%.10g")
+        else:  # .png: keep the last 20 s
+            self.blocks.append(d)
+            rate = block.sample_rate
+            while sum(b["time"].size for b in self.blocks) > 20 * rate + block.n:
+                self.blocks.pop(0)
+
+    def close(self):
+        if self.ext in (".h5", ".hdf5"):
+            self.f.close()
+        elif self.ext == ".csv":
+            self.fh.close()
+        elif self.blocks:
+            from .plots import instrument_figure
+
+            data = {k: np.concatenate([b[k] for b in self.blocks]) for k in self.blocks[0]}
+            instrument_figure(self.path, data, title=f"scene {self.sc.name}")
+
+
 def _write_trace(path, tr, p, fn, vs, summary) -> None:
     ext = os.path.splitext(path)[1].lower()
     # (dataset name, data, unit); CSV columns are "name_unit"
@@ -423,6 +602,24 @@ def _write_trace(path, tr, p, fn, vs, summary) -> None:
             g.attrs["parameters"] = json.dumps(p.as_dict())
             g.attrs["normal_force_N"] = fn
             g.attrs["drive_speed_m_s"] = vs
+
+
+def cmd_bench_realtime(args) -> int:
+    from . import bench
+
+    duration = _positive("--duration", args.duration, "s")
+    log = (lambda msg: None) if args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    res = bench.realtime(args.scene, duration, min(60.0, duration), progress=log)
+    lines = [
+        f"scene {res['scene']}: {res['simulated_seconds']:.0f} s simulated (noise and the finite loop on)",
+        f"  real-time factor: median {res['realtime_factor_median']:.0f}x "
+        f"(range {res['realtime_factor_min']:.0f}-{res['realtime_factor_max']:.0f}x over 60 s chunks)",
+        f"  Python memory held: {res['python_memory_first_chunk_bytes'] / 1e6:.2f} MB after the first chunk, "
+        f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
+        f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
+    ]
+    _emit(args, res, "\n".join(lines))
+    return 0
 
 
 def cmd_bench(args) -> int:
@@ -527,6 +724,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(m)
     m.set_defaults(func=cmd_map)
 
+    r = sub.add_parser(
+        "run",
+        help="run the instrument on a scene: landing, dwell, sliding, 10 kHz data",
+        description="Run the virtual LFA on a scene (a built-in name or a TOML file): the tip lands under "
+        "the feedback loop, dwells for t0, then the stage drives. Prints the regime found in the measured "
+        "data, the normal-force excursion over the second half and the speed against real time.",
+    )
+    r.add_argument("scene", nargs="?", default="table1", help="table1 (default), fig6, or a .toml file")
+    r.add_argument("--duration", default="10", metavar="S", help="instrument time in s (default 10)")
+    r.add_argument("--out", help="write the data: .h5 (one dataset per channel), .csv, or .png")
+    r.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="change one scene value, e.g. loop.gain=1e-4, operating.drive_speed=20e-6 (repeatable)",
+    )
+    r.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    r.set_defaults(func=cmd_run)
+
     for name, func, helptext in (
         ("simulate", cmd_simulate, "integrate a trajectory: stick-slip or steady, limit cycle, energy check"),
         ("explain", cmd_explain, "show which model tier a scene needs and what dropping each effect costs"),
@@ -580,6 +796,17 @@ def build_parser() -> argparse.ArgumentParser:
     wp.add_argument("--plot", metavar="PNG", help="write the work-precision diagram")
     wp.add_argument("--json", action="store_true", help="print machine-readable JSON")
     wp.set_defaults(func=cmd_bench)
+    rt = bsub.add_parser(
+        "realtime",
+        help="the instrument against the wall clock, and its memory over a long run",
+        description="Run a scene (default fig6: noise and the finite-bandwidth loop on) for --duration "
+        "simulated seconds on one core; print the median real-time factor over 60 s chunks and the "
+        "memory held at the start and the end.",
+    )
+    rt.add_argument("--scene", default="fig6", help="scene name or TOML file (default fig6)")
+    rt.add_argument("--duration", default="3600", metavar="S", help="simulated seconds (default 3600)")
+    rt.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    rt.set_defaults(func=cmd_bench_realtime)
 
     f = sub.add_parser(
         "figures",

@@ -249,3 +249,26 @@ def trace_figure(path: str, tr, title: str = ""):
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def instrument_figure(path: str, data: dict, title: str = ""):
+    """Fig. 6 from the instrument's channels: F_l(t), the depth z(t), and F_l against z."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=110)
+    t = data["time"]
+    axes[0].plot(t, data["lateral_force"] * MN, lw=0.6)
+    axes[0].set_xlabel("time (s)")
+    axes[0].set_ylabel("lateral force $F_l$ (mN)")
+    axes[1].plot(t, data["depth"] * 1e6, lw=0.6, color="#c0392b")
+    axes[1].set_xlabel("time (s)")
+    axes[1].set_ylabel("depth z (µm), piezo corrected by the normal deflection")
+    axes[2].plot(data["depth"] * 1e6, data["lateral_force"] * MN, lw=0.4, color="#27ae60")
+    axes[2].set_xlabel("depth z (µm)")
+    axes[2].set_ylabel("$F_l$ (mN)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -21,7 +21,20 @@ FORBIDDEN = {
         "lfa_sim.cli",
     },
     "lfa_sim/numerics": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.instrument", "lfa_sim.server"},
-    "lfa_sim/instrument": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server"},
+    "lfa_sim/instrument": {
+        "zmq",
+        "h5py",
+        "msgpack",
+        "matplotlib",
+        "scipy",
+        "lfa_sim.server",
+        "lfa_sim.engine",
+        "lfa_sim.physics",
+        "lfa_sim.numerics",
+        "lfa_sim.cli",
+    },
+    "lfa_sim/engine.py": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
+    "lfa_sim/scenes": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "drivers": {"lfa_sim"},
     "protocols": {"lfa_sim", "zmq"},
     "scripts": {"lfa_sim"},
@@ -43,10 +56,16 @@ def imports_of(path: pathlib.Path):
                 yield node.module
 
 
-@pytest.mark.parametrize("room", sorted(FORBIDDEN))
+BUILT = sorted(r for r in FORBIDDEN if (ROOT / r).is_file() or any((ROOT / r).rglob("*.py")))
+
+
+@pytest.mark.parametrize("room", BUILT)
 def test_room_imports(room):
     bad = []
-    for path in (ROOT / room).rglob("*.py"):
+    where = ROOT / room
+    paths = [where] if where.is_file() else list(where.rglob("*.py"))
+    assert paths, room
+    for path in paths:
         for name in imports_of(path):
             for forbidden in FORBIDDEN[room]:
                 if name == forbidden or name.startswith(forbidden + "."):

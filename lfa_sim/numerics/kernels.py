@@ -17,24 +17,42 @@ from numba import njit
 
 from ..physics.contact import friction_area_k, friction_area_slope_k
 from ..physics.material import stress, stress_slope
-from ..physics.parameters import I_ETA, I_KL, I_L, I_M, I_SIGMA0, I_VS
+from ..physics.parameters import (
+    I_ETA,
+    I_KL,
+    I_KLL,
+    I_KLN,
+    I_KNL,
+    I_KNN,
+    I_L,
+    I_M,
+    I_SIGMA0,
+    I_TA,
+    I_U0,
+    I_UDOT,
+    I_VS,
+)
 from ..physics.systems import (
     Z_FLOOR,
     depth_rate,
+    depth_rate_at,
     full_jac,
     full_rhs,
     quasistatic_jac,
     quasistatic_speed,
     reduced_jac,
     reduced_rhs,
+    sprung_forces,
+    sprung_jac,
 )
 
 FULL = 0
 REDUCED = 1
 QUASISTATIC = 2
-TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC}
+SPRUNG = 3  # the reduced tier loaded through the leaf springs (the instrument's)
+TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC, "sprung": SPRUNG}
 TIER_NAMES = {v: k for k, v in TIER_CODES.items()}
-SIZE = (4, 3, 2)
+SIZE = (4, 3, 2, 3)
 
 # Modes of the quasistatic tier with the Bingham law (events switch them).
 MODE_AUTO = 2  # speed from the law's inverse, whatever it is
@@ -63,7 +81,7 @@ def inertia_time(v, z, p):
 def tier_size(tier):
     if tier == FULL:
         return 4
-    if tier == REDUCED:
+    if tier == REDUCED or tier == SPRUNG:
         return 3
     return 2
 
@@ -107,6 +125,18 @@ def rhs(tier, mode, t, y, p, out):
         v = y[1] + vs
         out[3] = -p[I_KL] * y[0] * vs
         out[4] = stress(v, p) * friction_area_k(y[2], p) * v
+    elif tier == SPRUNG:
+        # Eq. (26) loaded through the unit (as systems.sprung_rhs, written out here so
+        # that the stress and the area serve the quadratures too: this runs every tick);
+        # work of the drive and the piezo, dissipation by sliding and by indentation
+        v = y[1] + vs
+        fn, fl = sprung_forces(t, y[0], y[2], p)
+        ff = stress(v, p) * friction_area_k(y[2], p)
+        out[0] = y[1]
+        out[1] = (fl - ff) / p[I_M]
+        out[2] = depth_rate_at(v, y[2], fn, p)
+        out[3] = fl * vs + fn * p[I_UDOT]
+        out[4] = ff * v + fn * out[2]
     else:
         v = qs_speed_mode(y[0], y[1], p, mode)
         out[0] = v - vs
@@ -123,7 +153,19 @@ def jac(tier, mode, t, y, p, out):
         for j in range(n):
             out[i, j] = 0.0
     vs = p[I_VS]
-    if tier == FULL or tier == REDUCED:
+    if tier == SPRUNG:
+        sprung_jac(t, y, p, out[:3, :3])
+        v = y[1] + vs
+        z = y[2]
+        fn, _ = sprung_forces(t, y[0], z, p)
+        zdot = depth_rate_at(v, z, fn, p)
+        out[3, 0] = -p[I_KLL] * vs - p[I_KNL] * p[I_UDOT]
+        out[3, 2] = -p[I_KLN] * vs - p[I_KNN] * p[I_UDOT]
+        area = friction_area_k(z, p)
+        out[4, 0] = -p[I_KNL] * zdot + fn * out[2, 0]
+        out[4, 1] = (stress_slope(v, p) * v + stress(v, p)) * area + fn * out[2, 1]
+        out[4, 2] = stress(v, p) * v * friction_area_slope_k(z, p) - p[I_KNN] * zdot + fn * out[2, 2]
+    elif tier == FULL or tier == REDUCED:
         if tier == FULL:
             full_jac(t, y, p, out[:4, :4])
             k = 4
@@ -144,6 +186,16 @@ def jac(tier, mode, t, y, p, out):
         fl = -p[I_KL] * y[0]
         out[3, 0] = -p[I_KL] * v + fl * out[0, 0]
         out[3, 1] = fl * out[0, 1]
+
+
+@jit
+def sprung_energy(t, y, p):
+    """Energy in the unit (symmetric part of K) plus kinetic energy, at time ``t`` (J)."""
+    dz = p[I_U0] + p[I_UDOT] * (t - p[I_TA]) - y[2]
+    dx = -y[0]
+    knl = 0.5 * (p[I_KNL] + p[I_KLN])
+    v = y[1] + p[I_VS]
+    return 0.5 * p[I_KNN] * dz * dz + knl * dz * dx + 0.5 * p[I_KLL] * dx * dx + 0.5 * p[I_M] * v * v
 
 
 @jit

@@ -73,6 +73,7 @@ def lu_factor(a, piv):
 
 @jit
 def lu_solve(a, piv, b):
+    """Solve in place for the first ``n = a.shape[0]`` entries of ``b`` (the rest untouched)."""
     n = a.shape[0]
     # rows were swapped whole during factorisation: permute b first, then substitute
     for k in range(n):

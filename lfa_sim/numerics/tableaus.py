@@ -87,3 +87,7 @@ def _radau_iia():
 
 
 RADAU_A, RADAU_C, RADAU_P, RADAU_E, RADAU_MU = _radau_iia()
+
+#: ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999): a two-stage, L-stable Rosenbrock
+#: W-method of order 2 with an embedded first-order solution.
+ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)

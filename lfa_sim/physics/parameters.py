@@ -27,7 +27,15 @@ I_VS = 8  # drive speed (m/s)
 I_FN = 9  # normal force (N)
 I_VC = 10  # crossover speed of the regularised Bingham law (m/s)
 I_LAW = 11  # constitutive law code, see lfa_sim.physics.material
-N_KERNEL = 12
+# the sprung tier (normal load through the leaf springs, see systems.sprung_rhs)
+I_KNN = 12  # dF_n / d(dz) (N/m)
+I_KNL = 13  # dF_n / d(dx) (N/m)
+I_KLN = 14  # dF_l / d(dz) (N/m)
+I_KLL = 15  # dF_l / d(dx) (N/m)
+I_U0 = 16  # piezo position at time I_TA, relative to the surface contact (m)
+I_UDOT = 17  # its rate over the step (m/s)
+I_TA = 18  # time of I_U0 (s)
+N_KERNEL = 19
 
 
 @dataclass(frozen=True)
@@ -103,6 +111,7 @@ def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: i
     v[I_FN] = normal_force
     v[I_VC] = p.crossover_speed
     v[I_LAW] = law
+    v[I_KNN:] = 0.0
     if not np.all(np.isfinite(v)):
         raise ValueError("kernel parameters must be finite")
     return v

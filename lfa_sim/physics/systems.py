@@ -40,7 +40,24 @@ import math
 from ._jit import kernel
 from .contact import friction_area_k, friction_area_slope_k
 from .material import speed_for_stress, stress, stress_slope
-from .parameters import I_ETA, I_FN, I_KL, I_L, I_M, I_R, I_SIGMA0, I_VS, I_Z0
+from .parameters import (
+    I_ETA,
+    I_FN,
+    I_KL,
+    I_KLL,
+    I_KLN,
+    I_KNL,
+    I_KNN,
+    I_L,
+    I_M,
+    I_R,
+    I_SIGMA0,
+    I_TA,
+    I_U0,
+    I_UDOT,
+    I_VS,
+    I_Z0,
+)
 
 #: Depths below this (m) are floored in the 1/z terms of Eq. (26): a
 #: femtometre, far below any physical depth, keeps every rate finite.
@@ -112,14 +129,19 @@ def full_jac(t, y, p, out):
 # (b) reduced system, Eq. (26)
 # ----------------------------------------------------------------------------
 @kernel
-def depth_rate(v, z, p):
-    """``z_dot`` of Eq. (26) at sliding speed ``v`` and depth ``z`` (m/s)."""
+def depth_rate_at(v, z, fn, p):
+    """``z_dot`` of Eq. (26) under normal force ``fn`` (m/s); 0 out of contact."""
     if z <= 0.0:
         return 0.0
     z = max(z, Z_FLOOR)
-    return -abs(v) * (1.0 - p[I_Z0] / z) + (p[I_L] / p[I_ETA]) * (
-        p[I_FN] / (2.0 * math.pi * p[I_R] * z) - p[I_SIGMA0]
-    )
+    plastic = (p[I_L] / p[I_ETA]) * (fn / (2.0 * math.pi * p[I_R] * z) - p[I_SIGMA0])
+    return -abs(v) * (1.0 - p[I_Z0] / z) + plastic
+
+
+@kernel
+def depth_rate(v, z, p):
+    """``z_dot`` of Eq. (26) at sliding speed ``v`` and depth ``z`` (m/s)."""
+    return depth_rate_at(v, z, p[I_FN], p)
 
 
 @kernel
@@ -219,3 +241,69 @@ def quasistatic_jac(t, y, p, out):
     out[0, 1] = dv_dz
     out[1, 0] = dz_dv * dv_dx1
     out[1, 1] = dz_dv * dv_dz + dz_dz
+
+
+# ----------------------------------------------------------------------------
+# (d) sprung: Eq. (26) with the load applied through a compliant unit
+# ----------------------------------------------------------------------------
+# "This set of equations may be adapted to the type of loading" (Sec. IV): here
+# the tip hangs in a unit of stiffness K (forces from deflections), whose base
+# is at x_b = v_s t laterally and at the piezo position u(t) normally.  With
+# dz = u - z and dx = -x1:  F_n = K_nn dz + K_nl dx,  F_l = K_ln dz + K_ll dx.
+# u(t) = u0 + u_dot (t - t_a) over a step.  Same states as the reduced tier.
+
+
+@kernel
+def sprung_forces(t, x1, z, p):
+    """``(F_n, F_l)`` (N) the unit applies to the tip."""
+    dz = p[I_U0] + p[I_UDOT] * (t - p[I_TA]) - z
+    dx = -x1
+    return p[I_KNN] * dz + p[I_KNL] * dx, p[I_KLN] * dz + p[I_KLL] * dx
+
+
+@kernel
+def sprung_rhs(t, y, p, out):
+    x1 = y[0]
+    x2 = y[1]
+    z = y[2]
+    v = x2 + p[I_VS]
+    fn, fl = sprung_forces(t, x1, z, p)
+    out[0] = x2
+    out[1] = (fl - stress(v, p) * friction_area_k(z, p)) / p[I_M]
+    out[2] = depth_rate_at(v, z, fn, p)
+
+
+@kernel
+def sprung_jac(t, y, p, out):
+    x1 = y[0]
+    x2 = y[1]
+    z = y[2]
+    v = x2 + p[I_VS]
+    m = p[I_M]
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = 0.0
+    out[0, 1] = 1.0
+    out[1, 0] = -p[I_KLL] / m
+    out[1, 1] = -stress_slope(v, p) * friction_area_k(z, p) / m
+    out[1, 2] = (-p[I_KLN] - stress(v, p) * friction_area_slope_k(z, p)) / m
+    if z > 0.0:
+        out[2, 1] = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
+    if z > Z_FLOOR:
+        fn, _ = sprung_forces(t, x1, z, p)
+        c = (p[I_L] / p[I_ETA]) / (2.0 * math.pi * p[I_R] * z)
+        out[2, 0] = -c * p[I_KNL]
+        out[2, 2] = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
+
+
+@kernel
+def sprung_time_derivative(t, y, p, out):
+    """``df/dt`` of :func:`sprung_rhs` at fixed state (the piezo moves): ``out`` (3)."""
+    z = y[2]
+    udot = p[I_UDOT]
+    out[0] = 0.0
+    out[1] = p[I_KLN] * udot / p[I_M]
+    if z > Z_FLOOR:
+        out[2] = (p[I_L] / p[I_ETA]) * p[I_KNN] * udot / (2.0 * math.pi * p[I_R] * z)
+    else:
+        out[2] = 0.0

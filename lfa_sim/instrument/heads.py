@@ -1,0 +1,134 @@
+"""Optical focus-error heads: an S-shaped curve, its sensitivity, and its noise.
+
+The focus-error signal of a deflection ``d`` (m) is modelled as
+
+    V(d) = S d exp(-d^2 / (2 w^2))
+
+linear near zero with sensitivity ``S`` (V/m), peaks of ``+-S w e^-1/2`` at
+``d = +-w``, and falling past them: beyond a peak a voltage no longer says
+which side of it the mirror is (the ambiguity a real head has).  The
+instrument inverts the curve on its monotonic branch with its *nominal*
+``S`` and ``w``; a signal near or past a peak is flagged.
+
+Noise, in metres of deflection at the head's output, from a seeded generator
+so that a run is reproducible: white (default 10 nm rms per sample at 10
+kHz, the paper's resolution over the acquisition bandwidth; it scales as
+the square root of the sample rate at constant density), 1/f (a bank of
+first-order processes, one per decade, each with the same rms), and drift
+(a random walk, m per square root of a second).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._jit import kernel
+
+#: a signal above this fraction of the peak voltage is flagged as near the peak
+NEAR_PEAK = 0.98
+
+
+@dataclass(frozen=True)
+class FocusErrorHead:
+    sensitivity: float = 5e4  # V/m (0.05 V/um)
+    peak: float = 120e-6  # deflection at the S-curve's peaks (m)
+    offset: float = 0.0  # deflection the head reads as zero (m)
+    white_noise: float = 10e-9  # rms per sample at 10 kHz (m)
+    pink_noise: float = 2e-9  # rms per decade of the 1/f noise (m)
+    drift: float = 2e-9  # random-walk drift (m / sqrt(s))
+
+    @property
+    def peak_voltage(self) -> float:
+        """``S w e^-1/2`` (V)."""
+        return self.sensitivity * self.peak * math.exp(-0.5)
+
+
+@kernel
+def scurve(d, sensitivity, peak):
+    """Focus-error voltage (V) of deflection ``d`` (m)."""
+    r = d / peak
+    return sensitivity * d * math.exp(-0.5 * r * r)
+
+
+@kernel
+def inverse_scurve(v, sensitivity, peak, guess=0.0):
+    """Deflection (m) on the monotonic branch ``|d| < peak`` giving voltage ``v``.
+
+    Voltages at or past the peak voltage return ``+-peak`` (the caller flags
+    them).  ``guess``: a nearby deflection (the last sample's) to start from.
+    """
+    vpk = sensitivity * peak * math.exp(-0.5)
+    if v >= vpk:
+        return peak
+    if v <= -vpk:
+        return -peak
+    # Newton from the linear estimate, safeguarded by bisection on (-peak, peak)
+    lo = -peak
+    hi = peak
+    d = guess if lo < guess < hi and guess != 0.0 else v / sensitivity
+    if not (lo < d < hi):
+        d = 0.5 * (lo + hi)
+    for _ in range(100):
+        r = d / peak
+        e = math.exp(-0.5 * r * r)
+        f = sensitivity * d * e - v
+        if f > 0.0:
+            hi = d
+        else:
+            lo = d
+        df = sensitivity * e * (1.0 - r * r)
+        step = f / df if df > 0.0 else 0.0
+        if df > 0.0 and abs(step) <= 1e-14 * peak:
+            return d - step
+        dn = d - step
+        if df <= 0.0 or not (lo < dn < hi):
+            dn = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * peak:
+            return dn
+        d = dn
+    return d
+
+
+@kernel
+def _pink_block(out, poles, sigmas, state, white):
+    """Add a bank of AR(1) processes driven by ``white`` (n, k) into ``out`` (n)."""
+    n = out.size
+    k = poles.size
+    for i in range(n):
+        acc = 0.0
+        for j in range(k):
+            a = poles[j]
+            state[j] = a * state[j] + math.sqrt(1.0 - a * a) * sigmas[j] * white[i, j]
+            acc += state[j]
+        out[i] += acc
+
+
+class HeadNoise:
+    """Stateful noise of one head (m), continuous across blocks, from a seeded generator."""
+
+    def __init__(self, head: FocusErrorHead, sample_rate: float, rng: np.random.Generator):
+        self.rng = rng
+        self.rate = float(sample_rate)
+        self.white = head.white_noise * math.sqrt(self.rate / 10e3)
+        # one first-order process per decade from 1 mHz to the Nyquist frequency
+        corners = 10.0 ** np.arange(-3.0, math.log10(self.rate / 2.0))
+        self.poles = np.exp(-2.0 * math.pi * corners / self.rate)
+        self.sigmas = np.full(corners.size, head.pink_noise)
+        self.state = self.sigmas * rng.standard_normal(corners.size)  # start stationary
+        self.drift_step = head.drift / math.sqrt(self.rate)
+        self.drift_level = 0.0
+
+    def block(self, n: int) -> np.ndarray:
+        """The next ``n`` samples of noise (m)."""
+        out = self.white * self.rng.standard_normal(n)
+        if self.sigmas.size and self.sigmas[0] > 0.0:
+            white = self.rng.standard_normal((n, self.poles.size))
+            _pink_block(out, self.poles, self.sigmas, self.state, white)
+        if self.drift_step > 0.0:
+            walk = self.drift_level + np.cumsum(self.drift_step * self.rng.standard_normal(n))
+            self.drift_level = float(walk[-1])
+            out += walk
+        return out

@@ -1,0 +1,49 @@
+"""The leaf-spring unit: two double leaf springs, their compliance matrix (Eq. 18).
+
+``(dz, dx) = C (F_n, F_l)`` with ``C = [[c_n, c_nl], [c_ln, c_l]]``,
+``c_n = 1/k_n`` and ``c_l = 1/k_l``; the cross terms are given relative to
+the diagonal, as the paper quotes them (Fig. 6: ``c_nl/c_l = 0.004``,
+``c_ln/c_n = 0.0025``; typically 1%, as low as 0.25%).
+
+Sign conventions: ``dz = u - z`` is the compression of the normal springs
+(piezo extension ``u`` minus tip depth ``z``, both positive towards the
+sample), ``dx = x_base - x`` the lateral deflection (positive when the
+drive leads the tip).  Positive forces press the tip into the film and pull
+it along the drive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LeafSprings:
+    k_l: float = 137.0  # lateral spring constant (N/m)
+    k_n: float = 1000.0  # normal spring constant (N/m)
+    cross_nl: float = 0.004  # c_nl / c_l: normal deflection per lateral force, relative (1)
+    cross_ln: float = 0.0025  # c_ln / c_n: lateral deflection per normal force, relative (1)
+
+    def compliance(self) -> np.ndarray:
+        """``C`` of Eq. (18), rows ``(dz, dx)``, columns ``(F_n, F_l)`` (m/N)."""
+        c_n, c_l = 1.0 / self.k_n, 1.0 / self.k_l
+        return np.array([[c_n, self.cross_nl * c_l], [self.cross_ln * c_n, c_l]])
+
+    def stiffness(self) -> np.ndarray:
+        """``K = C^-1``: forces ``(F_n, F_l)`` from deflections ``(dz, dx)`` (N/m)."""
+        return np.linalg.inv(self.compliance())
+
+    def deflections(self, normal_force, lateral_force):
+        """``(dz, dx)`` (m) under ``(F_n, F_l)`` (N)."""
+        c = self.compliance()
+        return (
+            c[0, 0] * normal_force + c[0, 1] * lateral_force,
+            c[1, 0] * normal_force + c[1, 1] * lateral_force,
+        )
+
+    def forces(self, dz, dx):
+        """``(F_n, F_l)`` (N) from deflections ``(dz, dx)`` (m)."""
+        k = self.stiffness()
+        return k[0, 0] * dz + k[0, 1] * dx, k[1, 0] * dz + k[1, 1] * dx

@@ -1,0 +1,55 @@
+"""The sample stage: drive speed with an acceleration limit, a start delay, a travel limit.
+
+The real LFA drives at 1-40 um/s; wider speeds are allowed with a warning.
+After landing the stage waits ``start_delay`` (the t0 of Fig. 3) and then
+accelerates at ``acceleration`` to the drive speed; at the end of its
+``travel`` it stops and says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ._jit import kernel
+
+S_POSITION = 0  # m
+S_SPEED = 1  # m/s
+N_STAGE = 2
+
+REAL_SPEED_RANGE = (1e-6, 40e-6)  # m/s
+
+
+@dataclass(frozen=True)
+class Stage:
+    acceleration: float = 1e-3  # m/s^2
+    start_delay: float = 1.0  # s (t0)
+    travel: float = 10e-3  # m
+
+    def warnings(self, drive_speed: float) -> list[str]:
+        lo, hi = REAL_SPEED_RANGE
+        if not (lo <= drive_speed <= hi):
+            return [
+                f"drive speed {drive_speed:.3g} m/s is outside the real LFA's 1-40 um/s: "
+                "the instrument model is extrapolated"
+            ]
+        return []
+
+
+@kernel
+def stage_step(state, target, acceleration, dt, travel):
+    """Advance over one sample period; returns ``(mean speed over the period, at_limit)``."""
+    v = state[S_SPEED]
+    dv = acceleration * dt
+    if v < target:
+        vn = min(v + dv, target)
+    else:
+        vn = max(v - dv, target)
+    mean = 0.5 * (v + vn)
+    x = state[S_POSITION] + mean * dt
+    if x >= travel:
+        state[S_POSITION] = travel
+        state[S_SPEED] = 0.0
+        return 0.0, True
+    state[S_POSITION] = x
+    state[S_SPEED] = vn
+    return mean, False

@@ -1,0 +1,146 @@
+"""The instrument around the contact: landing, Fig. 6, the loop's bandwidth, calibration."""
+
+import numpy as np
+import pytest
+
+from lfa_sim import measure, scenes
+from lfa_sim.calibration import calibrate, draw_true
+from lfa_sim.engine import Engine, Instrument, concatenate
+from lfa_sim.instrument.controller import FeedbackLoop
+from lfa_sim.instrument.heads import FocusErrorHead
+from lfa_sim.instrument.springs import LeafSprings
+from lfa_sim.physics.parameters import Parameters
+from lfa_sim.trajectory import analyse, simulate
+
+
+@pytest.fixture(scope="module")
+def fig6_run():
+    eng = scenes.load("fig6").engine()
+    return eng, concatenate(eng.run(14.0))
+
+
+def test_landing_holds_the_setpoint_then_the_stage_starts():
+    sc = scenes.load("table1")
+    eng = sc.engine()
+    phases = []
+    for _block in eng.run(2.0, block_seconds=0.05):
+        phases.append(eng.phase)
+    assert phases[0] == "approaching" and "in contact" in phases and phases[-1] == "sliding"
+    d = concatenate(eng.run(0.2))
+    assert np.mean(d["normal_force"]) == pytest.approx(sc.normal_force, rel=5e-3)
+    assert np.all(d["stage_position"] > 0)
+
+
+def test_fig6_stick_slip_with_its_normal_displacements(fig6_run):
+    eng, d = fig6_run
+    half = slice(d["time"].size // 2, None)
+    fl, z = d["lateral_force"][half], d["depth"][half]
+    reg = measure.regime(fl, eng.sample_rate, whole=True)
+    assert reg["regime"] == "stick-slip"
+    # the tip is deeper while F_l rises than while it falls in the slip (Fig. 6a, b)
+    s = measure.smooth(fl, 10)
+    rate = np.gradient(s) * eng.sample_rate
+    rising = rate > 0
+    slipping = rate < 0.5 * rate.min()
+    assert np.mean(z[rising]) > np.mean(z[slipping]) + 2e-7
+    assert rising[np.argmax(measure.smooth(z, 10))]  # the deepest point is reached while F_l rises
+    # F_l against z: one limit cycle (Fig. 6c): every cycle peaks at the same F_l and depth
+    s100, z100 = measure.smooth(fl, 100), measure.smooth(z, 100)
+    mid = 0.5 * (s100.max() + s100.min())
+    up = np.nonzero((s100[:-1] < mid) & (s100[1:] >= mid))[0]
+    peaks = np.array([(s100[a:b].max(), z100[a:b].max()) for a, b in zip(up[:-1], up[1:])])
+    assert len(peaks) >= 4
+    assert np.ptp(peaks[:, 0]) < 0.01 * peaks[:, 0].mean()
+    assert np.ptp(peaks[:, 1]) < 0.05 * peaks[:, 1].mean()
+
+
+def excursion(loop: FeedbackLoop, seed=3) -> float:
+    eng = Engine(Parameters(), 7.2e-3, 28e-6, nominal=Instrument(loop=loop), seed=seed)
+    d = concatenate(eng.run(12.0))
+    return measure.normal_force_excursion(d["true_normal_force"], 7.2e-3)
+
+
+def test_the_loop_bandwidth_orders_the_normal_force_excursion():
+    default = FeedbackLoop()
+    fast = FeedbackLoop(gain=4 * default.gain, integral_time=default.integral_time / 4)
+    slow = FeedbackLoop(gain=default.gain / 4, integral_time=default.integral_time * 4)
+    e_fast, e_default, e_slow = excursion(fast), excursion(default), excursion(slow)
+    assert 0.01 < e_default < 0.10  # a few percent, as in the paper (about 6%)
+    assert e_fast < e_default < e_slow
+
+
+def test_ideal_loop_is_the_paper_reduced_system():
+    inst = Instrument(loop=FeedbackLoop(ideal=True))
+    eng = Engine(Parameters(), 7.2e-3, 28e-6, nominal=inst, seed=1)
+    d = concatenate(eng.run(25.0))
+    assert np.all(d["true_normal_force"][d["true_depth"] > 0] == 7.2e-3)
+    half = slice(d["time"].size // 2, None)
+    ours = measure.regime(d["true_lateral_force"][half], eng.sample_rate, whole=True)
+    ref = analyse(simulate(Parameters(), 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-9))
+    assert ours["period_s"] == pytest.approx(ref["period_s"], rel=5e-3)
+    assert np.max(d["true_lateral_force"][half]) == pytest.approx(ref["lateral_force_max_N"], rel=3e-3)
+
+
+def test_cross_talk_enters_the_loop():
+    """The calibration knows no cross-coupling; the unit has c_nl/c_l = 1%.  The loop holds the
+    *measured* force k_n dz, while dz = c_n F_n + c_nl F_l: the true load is off by
+    c_nl k_n F_l = 0.01 (k_n / k_l) F_l."""
+    true = Instrument(springs=LeafSprings(cross_nl=0.01, cross_ln=0.0))
+    nominal = Instrument(springs=LeafSprings(cross_nl=0.0, cross_ln=0.0))
+    fn = 1.5e-3  # steady sliding at 28 um/s
+    eng = Engine(Parameters(), fn, 28e-6, nominal=nominal, true=true, seed=2)
+    d = concatenate(eng.run(5.0))
+    late = slice(-10000, None)
+    assert np.mean(d["normal_force"][late]) == pytest.approx(fn, rel=2e-3)
+    shift = np.mean(d["true_normal_force"][late]) - fn
+    predicted = -0.01 * (1000.0 / 137.0) * np.mean(d["true_lateral_force"][late])
+    assert shift == pytest.approx(predicted, rel=0.05)
+    assert abs(shift) > 0.05 * fn  # large enough to matter
+
+
+def test_same_seed_same_run_and_noise_is_seeded():
+    a = concatenate(scenes.load("fig6").engine().run(0.5))
+    b = concatenate(scenes.load("fig6").engine().run(0.5))
+    c = concatenate(scenes.load("fig6").engine(seed=99).run(0.5))
+    np.testing.assert_array_equal(a["normal_head"], b["normal_head"])
+    assert not np.array_equal(a["normal_head"], c["normal_head"])
+
+
+def test_head_noise_sets_the_resolution():
+    quiet = FocusErrorHead(white_noise=0.0, pink_noise=0.0, drift=0.0)
+    eng = Engine(Parameters(), 7.2e-3, 0.0, nominal=Instrument(lateral_head=quiet), seed=4)
+    d = concatenate(eng.run(1.5))
+    lat = d["lateral_head"][-5000:] / 5e4
+    eng2 = Engine(Parameters(), 7.2e-3, 0.0, seed=4)
+    d2 = concatenate(eng2.run(1.5))
+    lat2 = d2["lateral_head"][-5000:] / 5e4
+    assert np.std(lat) < 2e-9  # quantisation only (3 nm steps, dithered by nothing)
+    assert 8e-9 < np.std(lat2 - lat2.mean()) < 15e-9  # the paper's 10 nm
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_calibration_recovers_the_true_constants(seed):
+    nom = Instrument()
+    true = draw_true(nom, seed)
+    eng = Engine(Parameters(), 7.2e-3, 28e-6, nominal=nom, true=true, seed=seed)
+    cal = calibrate(eng)
+    assert cal.lateral_sensitivity == pytest.approx(true.lateral_head.sensitivity, rel=0.1)
+    assert cal.normal_sensitivity == pytest.approx(true.normal_head.sensitivity, rel=0.1)
+    assert cal.cross_nl == pytest.approx(true.springs.cross_nl, rel=0.1)
+    # and better than the nominal values were, for the sensitivities
+    assert abs(cal.normal_sensitivity / true.normal_head.sensitivity - 1) < max(
+        0.02, abs(nom.normal_head.sensitivity / true.normal_head.sensitivity - 1)
+    )
+
+
+def test_memory_stays_flat_over_long_runs():
+    import tracemalloc
+
+    eng = scenes.load("fig6").engine()
+    tracemalloc.start()
+    held = []
+    for i, _ in enumerate(eng.run(60.0)):
+        if i % 10 == 9:
+            held.append(tracemalloc.get_traced_memory()[0])
+    tracemalloc.stop()
+    assert max(held) - min(held) < 1e6
