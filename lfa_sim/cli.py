@@ -314,6 +314,19 @@ def _plan_lines(pl) -> list[str]:
 def cmd_explain(args) -> int:
     from .trajectory import plan
 
+    if args.scene:
+        from . import engine, scenes
+
+        sc = scenes.load(args.scene)
+        ip = engine.plan(sc.contact, sc.normal_force, sc.drive_speed, sc.nominal)
+        lines = [f"scene {sc.name}: contact model {ip['model']}"]
+        lines += [f"  because {r}" for r in ip["reasons"]]
+        for effect, err in ip["dropped"].items():
+            est = "not estimated before the run" if err is None else f"estimated relative error {err:.2g}"
+            lines.append(f"  dropped {effect:<40s} {est}")
+        _emit(args, {"scene": sc.name, **ip}, "\n".join(lines))
+        return 0
+
     p = _params(args)
     fn, vs = _operating_point(args)
     duration = _positive("--duration", args.duration, "s")
@@ -428,10 +441,13 @@ def cmd_run(args) -> int:
     flags = 0
     done = 0
     t0 = time.perf_counter()
+    t_writing = 0.0
     try:
         for block in eng.run(duration):
             if writer:
+                tw = time.perf_counter()
                 writer.add(block)
+                t_writing += time.perf_counter() - tw
             if done + block.n > keep_from:
                 start = max(0, keep_from - done)
                 kept.append({k: v[start:] for k, v in block.data.items()})
@@ -443,8 +459,11 @@ def cmd_run(args) -> int:
         if bar:
             bar.close()
         if writer:
+            tw = time.perf_counter()
             writer.close()
+            t_writing += time.perf_counter() - tw
     wall = time.perf_counter() - t0
+    simulating = max(wall - t_writing, 1e-9)  # the speed of the instrument, not of the disk
     half = {k: np.concatenate([b[k] for b in kept]) for k in kept[0]}
     reg = measure.regime(half["lateral_force"], rate, whole=True)
     payload = {
@@ -464,8 +483,9 @@ def cmd_run(args) -> int:
         "depth_max_m": float(half["depth"].max()),
         "phase": eng.phase,
         "flags_seen": [name for bit, name in FLAG_NAMES.items() if flags & bit],
-        "realtime_factor": duration / wall,
+        "realtime_factor": duration / simulating,
         "wall_seconds": wall,
+        "writing_seconds": t_writing,
         "compile_seconds": compile_s,
         "warnings": eng.warnings,
     }
@@ -479,7 +499,8 @@ def cmd_run(args) -> int:
         f"  normal force  setpoint {sc.normal_force:g} N, largest excursion "
         f"{100 * payload['normal_force_excursion_rel']:.2f} %",
         f"  depth         {payload['depth_min_m']:.4g} .. {payload['depth_max_m']:.4g} m",
-        f"  {wall:.2f} s of wall time: {payload['realtime_factor']:.0f}x faster than real time",
+        f"  {simulating:.2f} s simulating: {payload['realtime_factor']:.0f}x faster than real time"
+        + (f" ({t_writing:.2f} s writing {args.out})" if args.out else ""),
     ]
     lines += [f"  flag seen: {f}" for f in payload["flags_seen"]]
     lines += [f"  warning: {w}" for w in eng.warnings]
@@ -555,10 +576,10 @@ class _RunWriter:
                 self.fh.write(",".join(f"{k}_{units[k].replace('/', '_')}" for k in keys) + "\n")
                 self.header = True
             np.savetxt(self.fh, np.column_stack([d[k] for k in keys]), delimiter=",", fmt="%.10g")
-        else:  # .png: keep the last 20 s
+        else:  # .png: keep the last 10 s (the settled cycle)
             self.blocks.append(d)
             rate = block.sample_rate
-            while sum(b["time"].size for b in self.blocks) > 20 * rate + block.n:
+            while sum(b["time"].size for b in self.blocks) > 10 * rate + block.n:
                 self.blocks.pop(0)
 
     def close(self):
@@ -763,6 +784,12 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="REL",
             help="relative error the auto model choice must meet (default 1e-4)",
         )
+        if name == "explain":
+            x.add_argument(
+                "--scene",
+                default=None,
+                help="explain an instrument scene instead (table1, fig6 or a .toml file)",
+            )
         if name == "simulate":
             x.add_argument(
                 "--rtol",

@@ -35,13 +35,15 @@ from numba import njit
 from .errors import ParameterError, SolverError
 from .instrument.controller import C_SATURATED, N_CONTROLLER, FeedbackLoop, pi_bumpless, pi_step
 from .instrument.daq import Acquisition, adc, biquad, biquad_settle
-from .instrument.heads import NEAR_PEAK, FocusErrorHead, HeadNoise, inverse_scurve, scurve
+from .instrument.heads import NEAR_PEAK, FocusErrorHead, HeadNoise, inverse_scurve, scurve_and_slope
 from .instrument.piezo import N_PIEZO, Piezo, piezo_settle, piezo_step
 from .instrument.springs import LeafSprings
 from .instrument.stage import N_STAGE, Stage, stage_step
 from .numerics import ros2
 from .numerics.kernels import REDUCED, SPRUNG
 from .numerics.rodas import OK, STATUS_TEXT
+from .numerics.sprung_ros2 import WC_AGE, sprung_ros2
+from .numerics.sprung_ros2 import cache as sprung_cache
 from .physics import material, steady
 from .physics.parameters import (
     I_FN,
@@ -123,6 +125,8 @@ N_ENGINE = 14
 #: the depth channel's zero: where the measured F_n first exceeds this fraction of the setpoint
 CONTACT_DETECT = 0.02
 
+EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
+
 #: depth (m) from which a tip that reaches the surface starts indenting
 LANDING_SEED = 1e-12
 
@@ -154,7 +158,7 @@ def _heads_vector(true: Instrument, nominal: Instrument) -> np.ndarray:
 @njit(cache=True, nogil=True, error_model="numpy")
 def _ticks(
     n, y, es, pz, ctl, stg, filt, k, hv, kn, dq, pv, cp, sp, misc, noise_l, noise_n, out, stats,
-    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate, atol, t_sub, y_sub,
+    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate, wc, atol, t_sub, y_sub,
 ):  # fmt: skip
     """Advance ``n`` sample periods; fill ``out[i, :]`` for samples 1..n of the block."""
     dt = dq[8]
@@ -167,6 +171,9 @@ def _ticks(
     rtol = misc[3]
     pmon = misc[4]  # piezo monitor: volts per metre
     tier = REDUCED if ideal else SPRUNG
+    sub_dx = np.empty(q)
+    sub_dz = np.empty(q)
+    sub_e = np.empty(q)
     for i in range(n):
         t = es[E_T]
         phase = int(es[E_PHASE])
@@ -227,13 +234,19 @@ def _ticks(
             y[2] = LANDING_SEED
             es[E_H] = min(es[E_H], 1e-7)
             jstate[0] = 1e9  # a fresh Jacobian
+            wc[WC_AGE] = 1e9
         elif contact:
             y[1] += v_old - v_mean  # the tip's speed is continuous across a change of stage speed
         if contact and not rigid:
-            status, h, ko = ros2.ros2_integrate(
-                tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
-                f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
-            )  # fmt: skip
+            if ideal:
+                status, h, ko = ros2.ros2_integrate(
+                    tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
+                    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+                )  # fmt: skip
+            else:
+                status, h, ko = sprung_ros2(
+                    y, t, t + dt, t_sub, y_sub, k, rtol, atol, es[E_H], dt, 1000000, stats, wc
+                )
             es[E_H] = h
             if status != OK or ko != q:
                 es[E_STATUS] = status if status != OK else 99
@@ -277,13 +290,22 @@ def _ticks(
                 z = min(e_j - surface, 0.0)
                 dz = 0.0
                 dx = 0.0
-            vl = biquad(scurve(dx + hv[2], hv[0], hv[1]), dq, filt, 0)
-            vn = biquad(scurve(dz + hv[5], hv[3], hv[4]), dq, filt, 1)
-            vp = biquad(e_j * pmon, dq, filt, 2)
+            sub_dx[j] = dx + hv[2]
+            sub_dz[j] = dz + hv[5]
+            sub_e[j] = e_j
             dzl = dz
             dxl = dx
             z_last = z
             e_last = e_j
+        # the S-curves at the period's end, and to first order about it inside the
+        # period (the deflection moves at most a fraction of a um in 100 us: the
+        # second-order term is below 1e-3 of that, far below the noise)
+        vl_end, sl = scurve_and_slope(sub_dx[q - 1], hv[0], hv[1])
+        vn_end, sn = scurve_and_slope(sub_dz[q - 1], hv[3], hv[4])
+        for j in range(q):
+            vl = biquad(vl_end + sl * (sub_dx[j] - sub_dx[q - 1]), dq, filt, 0)
+            vn = biquad(vn_end + sn * (sub_dz[j] - sub_dz[q - 1]), dq, filt, 1)
+            vp = biquad(sub_e[j] * pmon, dq, filt, 2)
         if ideal:
             es[E_EXT] = e_last
         else:
@@ -296,8 +318,8 @@ def _ticks(
             flags |= 1
         if over_n:
             flags |= 2
-        vpk_l = hv[6] * hv[7] * math.exp(-0.5)
-        vpk_n = hv[9] * hv[10] * math.exp(-0.5)
+        vpk_l = hv[6] * hv[7] * EXP_MINUS_HALF
+        vpk_n = hv[9] * hv[10] * EXP_MINUS_HALF
         if abs(vl) >= NEAR_PEAK * vpk_l:
             flags |= 4
         if abs(vn) >= NEAR_PEAK * vpk_n:
@@ -456,7 +478,8 @@ class Engine:
         if loop.ideal:
             self.es[E_PHASE] = LOADED
         self.stats = np.zeros(4, np.int64)
-        self.ws = ros2.workspace(5, 3)
+        self.ws = ros2.workspace(5, 3)  # the ideal loop (reduced tier)
+        self.wc = sprung_cache()  # the finite loop (sprung tier, written out in scalars)
         zs = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-9)))
         fscale = max(normal_force, 1e-6)
         self.atol = np.array([fscale / self.k[I_KL], max(drive_speed, 1e-6), max(zs, contact.z0)]) * rtol
@@ -527,7 +550,7 @@ class Engine:
         _ticks(
             0, self.y, self.es, self.pz, self.ctl, self.stg, self.filt, self.k, self.hv, self.kn, self.dq,
             self.pv, self.cp, self.sp, self.misc, np.zeros(1), np.zeros(1), np.zeros((1, N_CH)), self.stats,
-            *self.ws, self.atol, self.t_sub, self.y_sub,
+            *self.ws, self.wc, self.atol, self.t_sub, self.y_sub,
         )  # fmt: skip
         return _time.perf_counter() - tick
 
@@ -545,8 +568,8 @@ class Engine:
         tick = _time.perf_counter()
         done = _ticks(
             n, self.y, self.es, self.pz, self.ctl, self.stg, self.filt, self.k, self.hv, self.kn, self.dq,
-            self.pv, self.cp, self.sp, self.misc, nl, nn, out, self.stats, *self.ws, self.atol,
-            self.t_sub, self.y_sub,
+            self.pv, self.cp, self.sp, self.misc, nl, nn, out, self.stats, *self.ws, self.wc,
+            self.atol, self.t_sub, self.y_sub,
         )  # fmt: skip
         self.seconds += _time.perf_counter() - tick
         if done != n:
@@ -569,6 +592,58 @@ class Engine:
             m = min(per, n_total)
             yield self.advance(m)
             n_total -= m
+
+
+def plan(contact: Parameters, normal_force: float, drive_speed: float, nominal: Instrument) -> dict:
+    """Which contact model the instrument runs, and what it leaves out (for ``lfa-sim explain``).
+
+    The integration issue's plan, extended: an ideal loop holds F_n, which is
+    Eq. (26) (the reduced tier); a finite loop loads the contact through the
+    leaf springs (the sprung tier).  The tangential inertia's time scale is
+    compared with the sample period; it is kept either way, because the
+    tick-loop stepper resolves it at about one step per sample.
+    """
+    from .physics import stability
+    from .trajectory import _inertia_time
+
+    dt = 1.0 / nominal.daq.sample_rate
+    z_ss = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-12)))
+    tau_ss = float(_inertia_time(contact, z_ss))
+    tau_min = float(_inertia_time(contact, 5.0 * float(contact.z0)))
+    stable = bool(stability.is_stable(contact, normal_force, max(drive_speed, 1e-12)))
+    model = (
+        "reduced (Eq. 26, F_n held exactly)"
+        if nominal.loop.ideal
+        else "sprung (Eq. 26 loaded through the springs)"
+    )
+    reasons = [
+        "ideal loop: the piezo carries the normal inertia and holds F_n, the paper's reduced system"
+        if nominal.loop.ideal
+        else "finite loop: the normal load is the normal springs' force, set by the piezo and the tip depth",
+        f"tangential inertia time {tau_ss:.2g} s at the steady depth and about {tau_min:.2g} s at the "
+        f"shallowest depth of a slip, against the {dt:.2g} s sample period: kept (the tick-loop stepper "
+        "resolves it at about one step per sample, so dropping it would save nothing)",
+        "steady sliding is " + ("linearly stable" if stable else "unstable: stick-slip expected"),
+    ]
+    v = max(drive_speed, 1e-300)
+    dropped = {
+        "normal inertia of the tip": 0.0,
+        "exact Bingham stick (arctan, v_c)": (4 / math.pi**2) * contact.crossover_speed / v
+        if stable
+        else None,
+        "ringing of the unit out of contact": None,
+    }
+    if nominal.piezo.creep == 0.0 and nominal.piezo.hysteresis == 0.0:
+        reasons.append("piezo creep and hysteresis: off (the scene does not ask for them)")
+    return {
+        "model": model,
+        "tier": "reduced" if nominal.loop.ideal else "sprung",
+        "sample_period_s": dt,
+        "inertia_time_steady_s": tau_ss,
+        "inertia_time_shallowest_s": tau_min,
+        "reasons": reasons,
+        "dropped": dropped,
+    }
 
 
 def concatenate(blocks) -> dict:

@@ -84,3 +84,12 @@ def test_run_command_set_and_errors(tmp_path):
     bad.write_text("[springs]\nk_n = 1e9\n")
     r = run_cli("run", str(bad))
     assert r.returncode == 2 and "springs.k_n" in r.stderr
+
+
+def test_explain_shows_the_instrument_plan():
+    r = run_cli("explain", "--scene", "fig6", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["tier"] == "sprung" and res["inertia_time_shallowest_s"] < res["sample_period_s"]
+    bad = run_cli("explain", "--scene", "nosuch")
+    assert bad.returncode == 2

@@ -13,9 +13,9 @@ instrument inverts the curve on its monotonic branch with its *nominal*
 Noise, in metres of deflection at the head's output, from a seeded generator
 so that a run is reproducible: white (default 10 nm rms per sample at 10
 kHz, the paper's resolution over the acquisition bandwidth; it scales as
-the square root of the sample rate at constant density), 1/f (a bank of
-first-order processes, one per decade, each with the same rms), and drift
-(a random walk, m per square root of a second).
+the square root of the sample rate at constant density), 1/f (Voss-McCartney:
+one held random value per octave, summed; the rms is given per decade), and
+drift (a random walk, m per square root of a second).
 """
 
 from __future__ import annotations
@@ -54,6 +54,14 @@ def scurve(d, sensitivity, peak):
 
 
 @kernel
+def scurve_and_slope(d, sensitivity, peak):
+    """``(V(d), dV/dd)`` (V, V/m)."""
+    r = d / peak
+    e = math.exp(-0.5 * r * r)
+    return sensitivity * d * e, sensitivity * e * (1.0 - r * r)
+
+
+@kernel
 def inverse_scurve(v, sensitivity, peak, guess=0.0):
     """Deflection (m) on the monotonic branch ``|d| < peak`` giving voltage ``v``.
 
@@ -81,7 +89,9 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
             lo = d
         df = sensitivity * e * (1.0 - r * r)
         step = f / df if df > 0.0 else 0.0
-        if df > 0.0 and abs(step) <= 1e-14 * peak:
+        if df > 0.0 and abs(step) <= 1e-6 * peak:
+            # Newton converges quadratically here: after this step the error is
+            # below (step / peak)^2 peak <= 1e-12 peak, a thousandth of a pm
             return d - step
         dn = d - step
         if df <= 0.0 or not (lo < dn < hi):
@@ -93,17 +103,28 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
 
 
 @kernel
-def _pink_block(out, poles, sigmas, state, white):
-    """Add a bank of AR(1) processes driven by ``white`` (n, k) into ``out`` (n)."""
-    n = out.size
-    k = poles.size
-    for i in range(n):
-        acc = 0.0
-        for j in range(k):
-            a = poles[j]
-            state[j] = a * state[j] + math.sqrt(1.0 - a * a) * sigmas[j] * white[i, j]
-            acc += state[j]
-        out[i] += acc
+def _pink_block(out, rows, state, normals, sigma):
+    """Voss-McCartney 1/f noise added into ``out``: row ``r`` is redrawn every ``2^(r+1)``
+    samples (the trailing zeros of the sample count), and the sum of the rows is ~1/f.
+
+    ``state = (sample count, running sum)``; ``normals``: one standard normal per sample.
+    """
+    n_rows = rows.size
+    count = int(state[0])
+    total = state[1]
+    for i in range(out.size):
+        count += 1
+        k = count
+        r = 0
+        while (k & 1) == 0 and r < n_rows - 1:
+            k >>= 1
+            r += 1
+        new = sigma * normals[i]
+        total += new - rows[r]
+        rows[r] = new
+        out[i] += total
+    state[0] = count
+    state[1] = total
 
 
 class HeadNoise:
@@ -113,22 +134,25 @@ class HeadNoise:
         self.rng = rng
         self.rate = float(sample_rate)
         self.white = head.white_noise * math.sqrt(self.rate / 10e3)
-        # one first-order process per decade from 1 mHz to the Nyquist frequency
-        corners = 10.0 ** np.arange(-3.0, math.log10(self.rate / 2.0))
-        self.poles = np.exp(-2.0 * math.pi * corners / self.rate)
-        self.sigmas = np.full(corners.size, head.pink_noise)
-        self.state = self.sigmas * rng.standard_normal(corners.size)  # start stationary
+        # one row per octave from the Nyquist frequency down to about 1 mHz;
+        # 3.32 octaves make a decade, so each row carries rms / sqrt(3.32)
+        n_rows = max(1, int(math.ceil(math.log2(self.rate / 2.0 / 1e-3))))
+        self.sigma = head.pink_noise / math.sqrt(math.log2(10.0))
+        self.rows = self.sigma * rng.standard_normal(n_rows)  # start stationary
+        self.state = np.array([0.0, float(self.rows.sum())])
         self.drift_step = head.drift / math.sqrt(self.rate)
         self.drift_level = 0.0
 
     def block(self, n: int) -> np.ndarray:
         """The next ``n`` samples of noise (m)."""
-        out = self.white * self.rng.standard_normal(n)
-        if self.sigmas.size and self.sigmas[0] > 0.0:
-            white = self.rng.standard_normal((n, self.poles.size))
-            _pink_block(out, self.poles, self.sigmas, self.state, white)
+        # single-precision draws: half the cost, and 1e-7 relative is far below any use
+        out = self.white * self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
+        if self.sigma > 0.0:
+            normals = self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
+            _pink_block(out, self.rows, self.state, normals, self.sigma)
         if self.drift_step > 0.0:
-            walk = self.drift_level + np.cumsum(self.drift_step * self.rng.standard_normal(n))
+            steps = self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
+            walk = self.drift_level + np.cumsum(self.drift_step * steps)
             self.drift_level = float(walk[-1])
             out += walk
         return out

@@ -97,3 +97,34 @@ def test_energy_balance_of_the_sprung_tier_with_a_symmetric_unit():
     e1 = sprung_energy(T, y, k)
     work, diss = y[3], y[4]
     assert abs(work - diss - (e1 - e0)) < 1e-5 * abs(work)
+
+
+def test_scalar_sprung_stepper_is_the_generic_one():
+    from lfa_sim.numerics import sprung_ros2
+
+    k, y0, atol = sprung_setup(udot=2e-6, symmetric=False)
+    rtol = 1e-6
+    a = y0.copy()
+    b = y0.copy()
+    dt = 1e-4
+    ws = ros2.workspace(5, 3)
+    wc = sprung_ros2.cache()
+    ha = hb = 1e-7
+    sa = np.zeros(4, np.int64)
+    sb = np.zeros(4, np.int64)
+    t_sub = np.zeros(4)
+    ya = np.zeros((4, 3))
+    yb = np.zeros((4, 3))
+    for i in range(20000):  # 2 s of ticks, through slips
+        t = i * dt
+        t_sub[:] = t + dt * np.arange(1, 5) / 4
+        st, ha, _ = ros2.ros2_integrate(
+            SPRUNG, a, t, t + dt, t_sub, 0, ya, k, rtol, atol * rtol, 3, ha, dt, 10**6, sa, *ws
+        )
+        st2, hb, _ = sprung_ros2.sprung_ros2(
+            b, t, t + dt, t_sub, yb, k, rtol, atol * rtol, hb, dt, 10**6, sb, wc
+        )
+        assert st == 0 and st2 == 0
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(yb, ya, rtol=1e-9, atol=1e-18)
+    assert sa[0] == sb[0] and sa[3] == sb[3]  # the same steps and Jacobians

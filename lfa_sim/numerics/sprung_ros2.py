@@ -1,0 +1,258 @@
+"""ROS2 on the sprung tier, written out in scalars: the instrument's tick-loop stepper.
+
+The same method, step-size control and dense output as :mod:`ros2` (and the
+tests hold the two to round-off), specialised to the sprung tier's five
+components ``(x1, x2, z, W, D)``: the state lives in registers, the 3 x 3
+iteration matrix is inverted once per Jacobian and step size (cofactors) and
+applied as a matrix-vector product.  In numba a loop over five array
+entries costs as much as the physics it carries; written out, a step costs
+about half as much.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from ..physics.contact import friction_area_k, friction_area_slope_k
+from ..physics.material import stress, stress_slope
+from ..physics.parameters import I_ETA, I_KLL, I_KLN, I_KNL, I_KNN, I_L, I_M, I_R, I_UDOT, I_VS, I_Z0
+from ..physics.systems import Z_FLOOR, depth_rate_at, sprung_forces
+from .rodas import MAX_STEPS, NOT_FINITE, OK, S_JAC, S_REJECTED, S_RHS, S_STEPS, SINGULAR, STEP_TOO_SMALL
+from .ros2 import J_AGE, J_H, JAC_REUSE
+from .tableaus import ROS2_GAMMA
+
+jit_inline = njit(nogil=True, error_model="numpy", inline="always")
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+# slots of the cache ``wc``: J (7 nonzeros of the physical block, 5 of the quadrature rows),
+# W^-1 (9), then J_AGE/J_H as in ros2
+WC_J = 0
+WC_JQ = 7
+WC_WI = 12
+WC_AGE = 21
+WC_H = 22
+N_WC = 23
+
+
+@jit
+def _f(t, x1, x2, z, p):
+    """The augmented right-hand side ``(x1', x2', z', W', D')``."""
+    v = x2 + p[I_VS]
+    fn, fl = sprung_forces(t, x1, z, p)
+    ff = stress(v, p) * friction_area_k(z, p)
+    zd = depth_rate_at(v, z, fn, p)
+    return x2, (fl - ff) / p[I_M], zd, fl * p[I_VS] + fn * p[I_UDOT], ff * v + fn * zd
+
+
+@jit
+def _jacobian(t, x1, x2, z, p, wc):
+    """Nonzeros of the Jacobian into ``wc``: J10 J11 J12 J20 J21 J22 (J01 = 1), then W/D rows."""
+    v = x2 + p[I_VS]
+    m = p[I_M]
+    area = friction_area_k(z, p)
+    s = stress(v, p)
+    ds = stress_slope(v, p)
+    fn, _ = sprung_forces(t, x1, z, p)
+    j10 = -p[I_KLL] / m
+    j11 = -ds * area / m
+    j12 = (-p[I_KLN] - s * friction_area_slope_k(z, p)) / m
+    j20 = 0.0
+    j21 = 0.0
+    j22 = 0.0
+    if z > 0.0:
+        j21 = -(1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
+    if z > Z_FLOOR:
+        c = (p[I_L] / p[I_ETA]) / (2.0 * math.pi * p[I_R] * z)
+        j20 = -c * p[I_KNL]
+        j22 = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
+    zd = depth_rate_at(v, z, fn, p)
+    wc[WC_J + 0] = 1.0
+    wc[WC_J + 1] = j10
+    wc[WC_J + 2] = j11
+    wc[WC_J + 3] = j12
+    wc[WC_J + 4] = j20
+    wc[WC_J + 5] = j21
+    wc[WC_J + 6] = j22
+    # quadratures: W' = F_l v_s + F_n u',  D' = F_f x' + F_n z'
+    vs = p[I_VS]
+    ud = p[I_UDOT]
+    wc[WC_JQ + 0] = -p[I_KLL] * vs - p[I_KNL] * ud  # dW'/dx1
+    wc[WC_JQ + 1] = -p[I_KLN] * vs - p[I_KNN] * ud  # dW'/dz
+    wc[WC_JQ + 2] = -p[I_KNL] * zd + fn * j20  # dD'/dx1
+    wc[WC_JQ + 3] = (ds * v + s) * area + fn * j21  # dD'/dx2
+    wc[WC_JQ + 4] = s * v * friction_area_slope_k(z, p) - p[I_KNN] * zd + fn * j22  # dD'/dz
+
+
+@jit_inline
+def _invert_w(gh, wc):
+    """``W^-1`` of ``W = I - gh J`` into ``wc``; False if singular."""
+    a00 = 1.0
+    a01 = -gh * wc[WC_J + 0]
+    a02 = 0.0
+    a10 = -gh * wc[WC_J + 1]
+    a11 = 1.0 - gh * wc[WC_J + 2]
+    a12 = -gh * wc[WC_J + 3]
+    a20 = -gh * wc[WC_J + 4]
+    a21 = -gh * wc[WC_J + 5]
+    a22 = 1.0 - gh * wc[WC_J + 6]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0 or not math.isfinite(det):
+        return False
+    inv = 1.0 / det
+    wc[WC_WI + 0] = c00 * inv
+    wc[WC_WI + 1] = (a02 * a21 - a01 * a22) * inv
+    wc[WC_WI + 2] = (a01 * a12 - a02 * a11) * inv
+    wc[WC_WI + 3] = c01 * inv
+    wc[WC_WI + 4] = (a00 * a22 - a02 * a20) * inv
+    wc[WC_WI + 5] = (a02 * a10 - a00 * a12) * inv
+    wc[WC_WI + 6] = c02 * inv
+    wc[WC_WI + 7] = (a01 * a20 - a00 * a21) * inv
+    wc[WC_WI + 8] = (a00 * a11 - a01 * a10) * inv
+    return True
+
+
+@jit_inline
+def _time_derivative(t, z, zd, fn, p):
+    """``df/dt`` at fixed state (the piezo moves): ``(0, x2'_t, z'_t, W'_t, D'_t)``."""
+    ud = p[I_UDOT]
+    f1 = p[I_KLN] * ud / p[I_M]
+    f2 = 0.0
+    if z > Z_FLOOR:
+        f2 = (p[I_L] / p[I_ETA]) * p[I_KNN] * ud / (2.0 * math.pi * p[I_R] * z)
+    return f1, f2, p[I_KLN] * ud * p[I_VS] + p[I_KNN] * ud * ud, p[I_KNN] * ud * zd + fn * f2
+
+
+@jit_inline
+def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc):
+    """Advance ``y = (x1, x2, z, W, D)`` (in place) from ``t0`` to ``t1``; dense output of
+    ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns ``(status, next_h, k_out)``.
+    """
+    x1 = y[0]
+    x2 = y[1]
+    z = y[2]
+    qw = y[3]
+    qd = y[4]
+    k_out = 0
+    while k_out < t_out.size and t_out[k_out] <= t0:
+        k_out += 1
+    if t1 <= t0:
+        return OK, h, k_out
+    t = t0
+    f0, f1_, f2, f3, f4 = _f(t, x1, x2, z, p)
+    stats[S_RHS] += 1
+    h = min(h, hmax, t1 - t0)
+    g = ROS2_GAMMA
+    a0 = atol[0]
+    a1 = atol[1]
+    a2 = atol[2]
+    steps = 0
+    while t < t1:
+        if steps >= max_steps:
+            y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
+            return MAX_STEPS, h, k_out
+        if h <= 1e-14 * max(abs(t), 1e-30):
+            y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
+            return STEP_TOO_SMALL, h, k_out
+        last = False
+        if t + 1.01 * h >= t1:
+            h = t1 - t
+            last = True
+        gh = g * h
+        if wc[WC_AGE] >= JAC_REUSE or wc[WC_H] != h:
+            if wc[WC_AGE] >= JAC_REUSE or wc[WC_H] < 0.0:
+                _jacobian(t, x1, x2, z, p, wc)
+                stats[S_JAC] += 1
+                wc[WC_AGE] = 0.0
+            if not _invert_w(gh, wc):
+                return SINGULAR, h, k_out
+            wc[WC_H] = h
+        wc[WC_AGE] += 1.0
+        fn, _ = sprung_forces(t, x1, z, p)
+        t1_, t2_, t3_, t4_ = _time_derivative(t, z, f2, fn, p)
+        w0, w1, w2, w3, w4, w5, w6, w7, w8 = (
+            wc[WC_WI], wc[WC_WI + 1], wc[WC_WI + 2], wc[WC_WI + 3], wc[WC_WI + 4],
+            wc[WC_WI + 5], wc[WC_WI + 6], wc[WC_WI + 7], wc[WC_WI + 8],
+        )  # fmt: skip
+        q0, q1, q2, q3, q4 = wc[WC_JQ], wc[WC_JQ + 1], wc[WC_JQ + 2], wc[WC_JQ + 3], wc[WC_JQ + 4]
+        # stage 1
+        b0 = f0
+        b1 = f1_ + gh * t1_
+        b2 = f2 + gh * t2_
+        k10 = w0 * b0 + w1 * b1 + w2 * b2
+        k11 = w3 * b0 + w4 * b1 + w5 * b2
+        k12 = w6 * b0 + w7 * b1 + w8 * b2
+        k13 = f3 + gh * t3_ + gh * (q0 * k10 + q1 * k12)
+        k14 = f4 + gh * t4_ + gh * (q2 * k10 + q3 * k11 + q4 * k12)
+        # stage 2
+        e0, e1, e2, e3, e4 = _f(t + h, x1 + h * k10, x2 + h * k11, z + h * k12, p)
+        stats[S_RHS] += 1
+        b0 = e0 - 2.0 * k10
+        b1 = e1 - 2.0 * k11 - gh * t1_
+        b2 = e2 - 2.0 * k12 - gh * t2_
+        k20 = w0 * b0 + w1 * b1 + w2 * b2
+        k21 = w3 * b0 + w4 * b1 + w5 * b2
+        k22 = w6 * b0 + w7 * b1 + w8 * b2
+        k23 = e3 - 2.0 * k13 - gh * t3_ + gh * (q0 * k20 + q1 * k22)
+        k24 = e4 - 2.0 * k14 - gh * t4_ + gh * (q2 * k20 + q3 * k21 + q4 * k22)
+        n0 = x1 + h * (1.5 * k10 + 0.5 * k20)
+        n1 = x2 + h * (1.5 * k11 + 0.5 * k21)
+        n2 = z + h * (1.5 * k12 + 0.5 * k22)
+        steps += 1
+        stats[S_STEPS] += 1
+        r0 = 0.5 * h * (k10 + k20) / (a0 + rtol * max(abs(x1), abs(n0)))
+        r1 = 0.5 * h * (k11 + k21) / (a1 + rtol * max(abs(x2), abs(n1)))
+        r2 = 0.5 * h * (k12 + k22) / (a2 + rtol * max(abs(z), abs(n2)))
+        err = math.sqrt((r0 * r0 + r1 * r1 + r2 * r2) / 3.0)
+        if not math.isfinite(err) or err > 1.0:
+            stats[S_REJECTED] += 1
+            h *= 0.2 if not math.isfinite(err) else max(0.2, 0.9 / math.sqrt(err))
+            wc[WC_AGE] = 1e9
+            continue
+        n3 = qw + h * (1.5 * k13 + 0.5 * k23)
+        n4 = qd + h * (1.5 * k14 + 0.5 * k24)
+        tn = t1 if last else t + h
+        g0, g1, g2, g3, g4 = _f(tn, n0, n1, n2, p)
+        stats[S_RHS] += 1
+        if k_out < t_out.size and t_out[k_out] <= tn:
+            inv_h = 1.0 / h
+            while k_out < t_out.size and t_out[k_out] <= tn:
+                th = (t_out[k_out] - t) * inv_h
+                s2 = th * th
+                s3 = s2 * th
+                h00 = 2.0 * s3 - 3.0 * s2 + 1.0
+                h10 = (s3 - 2.0 * s2 + th) * h
+                h01 = -2.0 * s3 + 3.0 * s2
+                h11 = (s3 - s2) * h
+                y_out[k_out, 0] = h00 * x1 + h10 * f0 + h01 * n0 + h11 * g0
+                y_out[k_out, 1] = h00 * x2 + h10 * f1_ + h01 * n1 + h11 * g1
+                y_out[k_out, 2] = h00 * z + h10 * f2 + h01 * n2 + h11 * g2
+                k_out += 1
+        if not (math.isfinite(n0) and math.isfinite(n1) and math.isfinite(n2)):
+            return NOT_FINITE, h, k_out
+        x1, x2, z, qw, qd = n0, n1, n2, n3, n4
+        f0, f1_, f2, f3, f4 = g0, g1, g2, g3, g4
+        t = tn
+        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 / math.sqrt(err)))
+        if 1.0 <= fac <= 1.2:
+            fac = 1.0
+        h = min(h * fac, hmax)
+    y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
+    return OK, h, k_out
+
+
+def cache():
+    """A fresh Jacobian / inverse cache for :func:`sprung_ros2`."""
+    import numpy as np
+
+    wc = np.zeros(N_WC)
+    wc[WC_AGE] = 1e9
+    wc[WC_H] = -1.0
+    return wc
+
+
+__all__ = ["sprung_ros2", "cache", "J_AGE", "J_H"]
