@@ -113,8 +113,14 @@ FLAG_NAMES = {
 }
 
 # phases
-APPROACH, LOADED, SLIDING, MANUAL = 0, 1, 2, 3
-PHASE_NAMES = {APPROACH: "approaching", LOADED: "in contact", SLIDING: "sliding", MANUAL: "manual piezo"}
+APPROACH, LOADED, SLIDING, MANUAL, RETRACT = 0, 1, 2, 3, 4
+PHASE_NAMES = {
+    APPROACH: "approaching",
+    LOADED: "in contact",
+    SLIDING: "sliding",
+    MANUAL: "manual piezo",
+    RETRACT: "retracting",
+}
 
 # engine state slots
 E_T, E_PHASE, E_CONTACT, E_H, E_TPHASE, E_FNMEAS, E_CMD = 0, 1, 2, 3, 4, 5, 6
@@ -184,6 +190,8 @@ def _ticks(
             cmd = 0.0
         elif phase == MANUAL:
             cmd = es[E_CMD]  # the piezo is driven directly (calibration); the stage runs as told
+        elif phase == RETRACT:
+            cmd = max(es[E_CMD] - misc[1] * dt, misc[10])  # back up at the approach speed
         elif phase == APPROACH:
             cmd = min(es[E_CMD] + misc[1] * dt, cp[3])
             if es[E_FNMEAS] >= setpoint:
@@ -205,7 +213,7 @@ def _ticks(
         if stop:
             flags |= 16
         # 3. stage
-        if phase == LOADED and t - es[E_TPHASE] >= sp[2]:
+        if phase == LOADED and misc[9] > 0.5 and t - es[E_TPHASE] >= sp[2]:
             phase = SLIDING
         target = sp[0] if phase == SLIDING or phase == MANUAL else 0.0
         v_old = k[I_VS]
@@ -459,6 +467,8 @@ class Engine:
                 c[0, 1],
                 0.0,  # rigid reference sample (calibration)
                 c[1, 1],
+                1.0,  # start the stage by itself after landing and t0 (off: wait for start())
+                0.0,  # retracted piezo extension, set below
             ]
         )
         # state
@@ -467,6 +477,7 @@ class Engine:
         self.es[E_H] = 1e-7
         self.pz = np.zeros(N_PIEZO)
         e0 = true.surface_at - nominal.approach_start
+        self.misc[10] = e0
         piezo_settle(self.pz, e0)
         self.es[E_EXT] = e0
         self.es[E_CMD] = e0
@@ -507,7 +518,8 @@ class Engine:
         if not math.isfinite(value) or value < 0:
             raise ParameterError("drive_speed", value, "a finite number >= 0 m/s")
         self.drive_speed = float(value)
-        self.sp[0] = value
+        if self.misc[9] > 0.5 or int(self.es[E_PHASE]) in (SLIDING, MANUAL):
+            self.sp[0] = value
 
     def set_setpoint(self, value: float):
         if not (math.isfinite(value) and value > 0):
@@ -523,6 +535,41 @@ class Engine:
             raise ParameterError("piezo_extension", extension, f"a number from 0 to {rng:g} m")
         self.es[E_CMD] = extension
         self.es[E_PHASE] = MANUAL
+
+    # -- commands of a device (see lfa_sim.device) -------------------------------------
+    def hold(self):
+        """Stay retracted until :meth:`approach` (the device's idle state)."""
+        self.misc[9] = 0.0
+        self.es[E_PHASE] = RETRACT
+        self.sp[0] = 0.0
+
+    def approach(self, setpoint: float | None = None):
+        """Bring the tip into contact until the measured F_n reaches the setpoint."""
+        if setpoint is not None:
+            self.set_setpoint(setpoint)
+        self.es[E_PHASE] = APPROACH
+        self.es[E_FNMEAS] = min(self.es[E_FNMEAS], 0.0)
+
+    def start(self):
+        """Drive the stage at the drive speed (in contact)."""
+        self.es[E_PHASE] = SLIDING
+        self.sp[0] = self.drive_speed
+
+    def stop(self):
+        """Stop the stage; the loop keeps holding F_n."""
+        if int(self.es[E_PHASE]) in (SLIDING, MANUAL):
+            self.es[E_PHASE] = LOADED
+        self.sp[0] = 0.0
+
+    def retract(self):
+        """Stop the stage and back the piezo up to where the approach started."""
+        self.sp[0] = 0.0
+        self.es[E_CMD] = max(self.es[E_CMD], self.es[E_EXT])
+        self.es[E_PHASE] = RETRACT
+
+    @property
+    def retracted(self) -> bool:
+        return int(self.es[E_PHASE]) == RETRACT and self.es[E_EXT] <= self.misc[10] + 1e-9
 
     def use_reference_sample(self, rigid: bool = True):
         """Swap the sample for a rigid reference with a lateral stop at the stage's origin."""

@@ -33,10 +33,11 @@ FORBIDDEN = {
         "lfa_sim.numerics",
         "lfa_sim.cli",
     },
+    "lfa_sim/device.py": {"zmq", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "lfa_sim/engine.py": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "lfa_sim/scenes": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
-    "drivers": {"lfa_sim"},
-    "protocols": {"lfa_sim", "zmq"},
+    "drivers": {"lfa_sim", "scipy", "numba", "h5py", "matplotlib"},
+    "protocols": {"lfa_sim", "zmq", "scipy", "numba", "h5py", "matplotlib"},
     "scripts": {"lfa_sim"},
 }
 

@@ -1,0 +1,277 @@
+"""lfa-zmq/1.0: the wire contract between an LFA (real or simulated) and its clients.
+
+Sans-I/O: bytes in, validated messages out, and back.  Both the server and
+the driver import this module and nothing else of each other.  See
+``protocols/SPEC.md`` for the specification a person reads.
+
+* Every message is one msgpack map with string keys, unpacked with hard
+  limits (:data:`LIMITS`) and ``strict_map_key``; a frame longer than
+  :data:`MAX_MESSAGE` is refused before it is unpacked.
+* numpy arrays travel as ``{"~nd": [dtype, shape, raw little-endian bytes]}``
+  with the dtype from a short allow-list; never pickle.
+* Requests: ``{"v", "id", "op", ...}``; replies: ``{"v", "id", "ok", ...}``,
+  errors carry a class from :data:`ERROR_CLASSES` (SECoP's), a text and,
+  where one is to blame, the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import msgpack
+import numpy as np
+
+VERSION = "lfa-zmq/1.0"
+MAX_MESSAGE = 1 << 20  # bytes, a request or reply frame
+MAX_BLOCK = 64 << 20  # bytes, a data block frame
+LIMITS = dict(
+    max_str_len=1 << 12,
+    max_bin_len=MAX_BLOCK,
+    max_array_len=1 << 12,
+    max_map_len=1 << 10,
+    max_ext_len=0,
+)
+DTYPES = {"<f8", "<f4", "<i8", "<i4", "<u2", "|u1", "|b1"}
+OPS = ("identify", "describe", "read", "change", "do", "status", "ping", "lease", "fetch")
+ID_MAX = 64  # a request id is an int >= 0 or a string of at most this many characters
+
+#: SECoP's error classes and ours; the text says what went wrong, the field where
+ERROR_CLASSES = (
+    "ProtocolError",  # the frame is not a valid lfa-zmq message
+    "NoSuchCommand",
+    "NoSuchParameter",
+    "ReadOnly",
+    "WrongType",
+    "RangeError",
+    "IsBusy",  # the command is not allowed in the instrument's state
+    "NotControlling",  # a write without the control lease
+    "Fault",  # an interlock tripped; latched until cleared
+    "HardwareError",
+    "Timeout",  # raised by clients: no reply in time
+)
+
+
+class LFAError(Exception):
+    """An error reply (or a client-side failure) with its protocol class."""
+
+    def __init__(self, error_class: str, text: str, field: str | None = None):
+        if error_class not in ERROR_CLASSES:
+            error_class = "HardwareError"
+        super().__init__(f"{error_class}: {text}" + (f" (field {field!r})" if field else ""))
+        self.error_class = error_class
+        self.text = text
+        self.field = field
+
+    def as_dict(self) -> dict:
+        out = {"class": self.error_class, "text": self.text}
+        if self.field:
+            out["field"] = self.field
+        return out
+
+
+class ProtocolError(LFAError):
+    def __init__(self, text: str, field: str | None = None):
+        super().__init__("ProtocolError", text, field)
+
+
+# -- arrays -----------------------------------------------------------------------------------
+def _default(obj):
+    if isinstance(obj, np.ndarray):
+        a = np.ascontiguousarray(obj)
+        dt = a.dtype.newbyteorder("<") if a.dtype.byteorder == ">" else a.dtype
+        a = a.astype(dt, copy=False)
+        if dt.str not in DTYPES:
+            raise TypeError(f"arrays of dtype {dt.str} are not part of {VERSION}")
+        return {"~nd": [dt.str, list(a.shape), a.tobytes()]}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} cannot be sent in {VERSION}")
+
+
+def _object_hook(d):
+    if "~nd" in d:
+        spec = d["~nd"]
+        if len(d) != 1 or not isinstance(spec, list) or len(spec) != 3:
+            raise ProtocolError("an array is {'~nd': [dtype, shape, bytes]}", "~nd")
+        dtype, shape, raw = spec
+        if dtype not in DTYPES:
+            raise ProtocolError(f"array dtype {dtype!r} not allowed", "~nd")
+        if (
+            not isinstance(shape, list)
+            or len(shape) > 4
+            or not all(isinstance(n, int) and n >= 0 for n in shape)
+        ):
+            raise ProtocolError("array shape must be a list of at most 4 whole numbers >= 0", "~nd")
+        if not isinstance(raw, bytes):
+            raise ProtocolError("array data must be bytes", "~nd")
+        dt = np.dtype(dtype)
+        if math.prod(shape) * dt.itemsize != len(raw):
+            raise ProtocolError("array data length does not match dtype and shape", "~nd")
+        return np.frombuffer(raw, dtype=dt).reshape(shape)
+    return d
+
+
+def pack(obj, limit: int = MAX_MESSAGE) -> bytes:
+    """One msgpack frame (arrays as raw bytes); refuses to build a frame over ``limit``."""
+    out = msgpack.packb(obj, default=_default, use_bin_type=True)
+    if len(out) > limit:
+        raise ProtocolError(f"message of {len(out)} bytes exceeds {limit}")
+    return out
+
+
+def unpack(frame: bytes, limit: int = MAX_MESSAGE):
+    """Decode one frame with the limits; every failure is a :class:`ProtocolError`."""
+    if not isinstance(frame, (bytes, bytearray, memoryview)):
+        raise ProtocolError("a frame must be bytes")
+    if len(frame) > limit:
+        raise ProtocolError(f"frame of {len(frame)} bytes exceeds {limit}")
+    try:
+        return msgpack.unpackb(
+            bytes(frame), raw=False, strict_map_key=True, object_hook=_object_hook, **LIMITS
+        )
+    except LFAError:
+        raise
+    except Exception as exc:  # msgpack raises several types for hostile input
+        raise ProtocolError(f"not a valid msgpack frame ({type(exc).__name__})") from None
+
+
+# -- requests and replies ---------------------------------------------------------------------
+@dataclass
+class Request:
+    id: int | str
+    op: str
+    name: str | None = None
+    value: object = None
+    args: dict = field(default_factory=dict)
+    client: str | None = None  # who asks: the lease holder's token, or None for an observer
+
+
+def _check_id(rid):
+    if isinstance(rid, bool) or not (
+        (isinstance(rid, int) and 0 <= rid < 2**63) or (isinstance(rid, str) and 0 < len(rid) <= ID_MAX)
+    ):
+        raise ProtocolError(
+            f"the request id must be a whole number >= 0 or a string of 1-{ID_MAX} characters", "id"
+        )
+
+
+def encode_request(req: Request) -> bytes:
+    msg = {"v": VERSION, "id": req.id, "op": req.op}
+    if req.name is not None:
+        msg["name"] = req.name
+    if req.value is not None:
+        msg["value"] = req.value
+    if req.args:
+        msg["args"] = req.args
+    if req.client is not None:
+        msg["client"] = req.client
+    return pack(msg)
+
+
+def decode_request(frame: bytes) -> Request:
+    """A validated request; :class:`ProtocolError` (with the id when known) otherwise."""
+    msg = unpack(frame)
+    if not isinstance(msg, dict):
+        raise ProtocolError("a request is a map")
+    unknown = set(msg) - {"v", "id", "op", "name", "value", "args", "client"}
+    if unknown:
+        raise ProtocolError(f"unknown request keys {sorted(unknown)}", sorted(unknown)[0])
+    if msg.get("v") != VERSION:
+        raise ProtocolError(f"protocol version {msg.get('v')!r}: this end speaks {VERSION}", "v")
+    _check_id(msg.get("id"))
+    op = msg.get("op")
+    if op not in OPS:
+        raise LFAError("NoSuchCommand", f"unknown operation {op!r}: one of {', '.join(OPS)}", "op")
+    name = msg.get("name")
+    if name is not None and (not isinstance(name, str) or not 0 < len(name) <= 128):
+        raise ProtocolError("name must be a string of 1-128 characters", "name")
+    args = msg.get("args", {})
+    if not isinstance(args, dict):
+        raise ProtocolError("args must be a map", "args")
+    client = msg.get("client")
+    if client is not None and (not isinstance(client, str) or not 0 < len(client) <= ID_MAX):
+        raise ProtocolError("client must be a token string", "client")
+    return Request(id=msg["id"], op=op, name=name, value=msg.get("value"), args=args, client=client)
+
+
+def request_id_of(frame: bytes):
+    """The id of a (possibly invalid) request, for the error reply; None if unreadable."""
+    try:
+        msg = unpack(frame)
+        rid = msg.get("id") if isinstance(msg, dict) else None
+        _check_id(rid)
+        return rid
+    except LFAError:
+        return None
+
+
+def encode_reply(rid, value=None, error: LFAError | None = None, **extra) -> bytes:
+    msg = {"v": VERSION, "id": rid, "ok": error is None}
+    if error is not None:
+        msg["error"] = error.as_dict()
+    else:
+        msg["value"] = value
+    msg.update(extra)
+    return pack(msg)
+
+
+def decode_reply(frame: bytes) -> dict:
+    """``{"id", "ok", "value" | "error", ...}``; raises :class:`ProtocolError` if malformed."""
+    msg = unpack(frame)
+    if not isinstance(msg, dict) or msg.get("v") != VERSION or "ok" not in msg or "id" not in msg:
+        raise ProtocolError("not an lfa-zmq reply")
+    if not msg["ok"]:
+        err = msg.get("error")
+        if not isinstance(err, dict) or "class" not in err or "text" not in err:
+            raise ProtocolError("error reply without class and text")
+    return msg
+
+
+def error_from_reply(msg: dict) -> LFAError:
+    err = msg["error"]
+    return LFAError(str(err["class"]), str(err["text"]), err.get("field"))
+
+
+# -- data blocks ------------------------------------------------------------------------------
+TOPIC_DATA = b"data"
+TOPIC_EVENT = b"event"
+
+
+def encode_block(session: str, seq: int, t0: float, rate: float, channels: dict) -> bytes:
+    return pack(
+        {"v": VERSION, "session": session, "seq": seq, "t0": t0, "rate": rate, "channels": channels},
+        limit=MAX_BLOCK,
+    )
+
+
+def decode_block(frame: bytes) -> dict:
+    msg = unpack(frame, limit=MAX_BLOCK)
+    if not isinstance(msg, dict) or msg.get("v") != VERSION or not isinstance(msg.get("channels"), dict):
+        raise ProtocolError("not an lfa-zmq data block")
+    for key in ("session", "seq", "t0", "rate"):
+        if key not in msg:
+            raise ProtocolError(f"data block without {key}", key)
+    return msg
+
+
+__all__ = [
+    "VERSION",
+    "MAX_MESSAGE",
+    "ERROR_CLASSES",
+    "LFAError",
+    "ProtocolError",
+    "Request",
+    "pack",
+    "unpack",
+    "encode_request",
+    "decode_request",
+    "request_id_of",
+    "encode_reply",
+    "decode_reply",
+    "error_from_reply",
+    "encode_block",
+    "decode_block",
+    "TOPIC_DATA",
+    "TOPIC_EVENT",
+]

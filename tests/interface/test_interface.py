@@ -1,0 +1,249 @@
+"""The device over ZeroMQ: acquisition, control lease, observers, bad input, security."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import lfa_protocol as P
+import numpy as np
+import pytest
+import zmq
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from lfa_driver import LFA, LFAError
+
+
+def test_a_whole_acquisition(server_factory):
+    srv = server_factory().wait_ready()
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        info = lfa.identify()
+        assert info["protocol"] == P.VERSION and info["simulated"] is True
+        with lfa.control():
+            lfa.approach(normal_force=7.2e-3)
+            lfa.set_drive_speed(28e-6)
+            lfa.start()
+            data = lfa.acquire(seconds=2.0)
+            lfa.stop()
+            lfa.retract()
+        assert lfa.status()["state"] == "idle"
+    rate = info["sample_rate"]
+    for name in info["channels"]:
+        assert data[name].shape == (int(rate * 2.0),), name
+    seq = data["_seq"]
+    assert np.array_equal(seq, np.arange(seq[0], seq[0] + seq.size))
+    assert np.allclose(np.diff(data["time"]), 1 / rate)
+    assert np.mean(data["normal_force"]) == pytest.approx(7.2e-3, rel=0.05)
+
+
+def test_observers_read_but_cannot_write(server_factory):
+    srv = server_factory().wait_ready()
+    with LFA(srv.endpoint, timeout=10) as owner, LFA(srv.endpoint, timeout=10) as observer:
+        with owner.control():
+            assert observer.read("state") == "idle"
+            with pytest.raises(LFAError) as err:
+                observer.start()
+            assert err.value.error_class == "NotControlling"
+            with pytest.raises(LFAError) as err:
+                observer.change("drive_speed", 1e-6)
+            assert err.value.error_class == "NotControlling"
+            with pytest.raises(LFAError) as err:
+                with observer.control():
+                    pass
+            assert err.value.error_class == "IsBusy"
+
+
+CONTROLLER = textwrap.dedent(
+    """
+    import sys, time
+    from lfa_driver import LFA
+    lfa = LFA(sys.argv[1], timeout=10)
+    with lfa.control():
+        lfa.approach(normal_force=7.2e-3)
+        lfa.set_drive_speed(28e-6)
+        lfa.start()
+        print("sliding", flush=True)
+        time.sleep(600)
+    """
+)
+
+
+def test_a_killed_controller_stops_the_stage_and_latches_a_fault(server_factory):
+    srv = server_factory(speed="10").wait_ready()
+    child = subprocess.Popen(
+        [sys.executable, "-c", CONTROLLER, srv.endpoint], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert child.stdout.readline().strip() == "sliding"
+        with LFA(srv.endpoint, timeout=10) as obs:
+            assert obs.read("state") == "sliding"
+            child.send_signal(signal.SIGKILL)
+            child.wait(5)
+            killed = time.monotonic()
+            while obs.read("state") == "sliding":
+                assert time.monotonic() - killed < 3.0
+                time.sleep(0.05)
+            assert time.monotonic() - killed <= 2.0 + 0.5  # the lease time, plus a poll
+            assert obs.read("state") in ("retracting", "fault") and obs.read("fault")
+            x1 = obs.read("stage_position")
+            time.sleep(0.3)
+            assert obs.read("stage_position") == pytest.approx(x1, abs=1e-9)  # stopped
+            assert obs.status()["state"] == "fault"  # latched
+            # a new controller takes over and clears it once the tip is back
+            with obs.control():
+                deadline = time.monotonic() + 20
+                while True:
+                    try:
+                        obs.do("clear_fault")
+                        break
+                    except LFAError as exc:
+                        assert exc.error_class == "IsBusy" and time.monotonic() < deadline
+                        time.sleep(0.1)
+                assert obs.read("state") == "idle"
+                obs.approach(normal_force=3e-3)
+                assert obs.read("state") == "in_contact"
+    finally:
+        child.kill()
+        child.wait(5)
+        child.stdout.close()
+
+
+def test_retried_commands_run_once(server_factory):
+    srv = server_factory().wait_ready()
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.DEALER)
+    s.connect(srv.endpoint)
+    try:
+        lease = P.encode_request(P.Request(id=1, op="lease", value="acquire"))
+        s.send(lease)
+        tok = P.decode_reply(s.recv())["value"]["token"]
+        ask = P.encode_request(
+            P.Request(id=2, op="do", name="approach", args={"normal_force": 1e-3}, client=tok)
+        )
+        s.send(ask)
+        first = P.decode_reply(s.recv())
+        s.send(ask)  # the same id again: a retry
+        second = P.decode_reply(s.recv())
+        assert first["ok"] and second["ok"] and first["value"] == second["value"]
+        again = P.encode_request(P.Request(id=3, op="do", name="approach", client=tok))
+        s.send(again)  # a new request: now refused, approaching is under way
+        third = P.decode_reply(s.recv())
+        assert not third["ok"] and third["error"]["class"] == "IsBusy"
+    finally:
+        s.close(linger=0)
+
+
+# -- bad input --------------------------------------------------------------------------------
+KEYS = st.sampled_from(["v", "id", "op", "name", "value", "args", "client", "x", "~nd"])
+VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=20)
+    | st.binary(max_size=20),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=8,
+)  # fmt: skip
+OPS = st.sampled_from([*P.OPS, "frobnicate", ""])
+NAMES = st.sampled_from(["drive_speed", "state", "start", "approach", "x" * 200]) | st.text()
+REQUESTS = st.fixed_dictionaries(
+    {
+        "v": st.sampled_from([P.VERSION, "lfa-zmq/0.9", 1]),
+        "id": st.integers(-5, 10**6) | st.text(max_size=70),
+    },
+    optional={"op": OPS, "name": NAMES, "value": VALUES, "args": VALUES, "client": VALUES},
+)
+
+
+def _packb(m):
+    import msgpack
+
+    return msgpack.packb(m, use_bin_type=True)
+
+
+FRAMES = (
+    st.binary(max_size=200) | REQUESTS.map(_packb) | st.dictionaries(KEYS, VALUES, max_size=6).map(_packb)
+)
+
+
+@pytest.fixture(scope="module")
+def fuzz_target():
+    from tests.interface.conftest import ServerProcess
+
+    srv = ServerProcess(speed="realtime").wait_ready()
+    ctx = zmq.Context.instance()
+    sock = ctx.socket(zmq.DEALER)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.connect(srv.endpoint)
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        before = (lfa.read("state"), lfa.read("drive_speed"), lfa.read("normal_force_setpoint"))
+    yield srv, sock, before
+    sock.close(linger=0)
+    srv.stop()
+
+
+@settings(max_examples=10_000, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(frame=FRAMES)
+def test_hostile_frames_get_error_replies_and_change_nothing(fuzz_target, frame):
+    srv, sock, _ = fuzz_target
+    sock.send(frame)
+    assert sock.poll(5000), "no reply"
+    reply = P.decode_reply(sock.recv())
+    try:
+        req = P.decode_request(frame)
+    except P.LFAError:
+        assert not reply["ok"] and reply["error"]["class"] in P.ERROR_CLASSES
+        return
+    if req.op in ("change", "do"):
+        assert not reply["ok"]  # nobody in the fuzzer holds a valid lease token
+
+
+def test_after_the_fuzzer_the_instrument_is_as_it_was(fuzz_target):
+    srv, _, before = fuzz_target
+    assert srv.proc.poll() is None  # alive
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        assert (lfa.read("state"), lfa.read("drive_speed"), lfa.read("normal_force_setpoint")) == before
+
+
+def test_oversized_and_multipart_frames_are_refused(server_factory):
+    srv = server_factory().wait_ready()
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(srv.endpoint)
+    try:
+        s.send_multipart([b"a", b"b"])
+        assert s.poll(5000)
+        assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"
+        s.send(b"\x00" * (P.MAX_MESSAGE + 10_000))  # over MAXMSGSIZE: the server drops the peer
+        with LFA(srv.endpoint, timeout=5) as lfa:
+            assert lfa.identify()["simulated"]  # and keeps serving everyone else
+    finally:
+        s.close(linger=0)
+
+
+# -- security ---------------------------------------------------------------------------------
+def test_non_loopback_binds_need_curve_and_admit_only_listed_clients(server_factory, tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "lfa_sim.cli", "serve", "--bind", "tcp://0.0.0.0:5999"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2 and "CurveZMQ" in r.stderr
+    keys = tmp_path / "keys"
+    clients = tmp_path / "clients"
+    for args in (["keys", str(keys), "--name", "server"], ["keys", str(keys), "--name", "alice"],
+                 ["keys", str(keys), "--name", "mallory"]):  # fmt: skip
+        assert subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args], timeout=60).returncode == 0
+    clients.mkdir()
+    os.link(keys / "alice.key", clients / "alice.key")  # public keys are NAME.key
+    srv = server_factory(
+        "--server-key", str(keys / "server.key_secret"), "--client-keys", str(clients), host="0.0.0.0"
+    )
+    srv.wait_ready(server_public_key=str(keys / "server.key"), client_key=str(keys / "alice.key_secret"))
+    with LFA(srv.endpoint, timeout=1.0, retries=0) as plain:
+        with pytest.raises(LFAError) as err:
+            plain.identify()
+        assert err.value.error_class == "Timeout"
+    with LFA(srv.endpoint, timeout=1.0, retries=0, server_public_key=str(keys / "server.key"),
+             client_key=str(keys / "mallory.key_secret")) as mallory:  # fmt: skip
+        with pytest.raises(LFAError):
+            mallory.identify()
