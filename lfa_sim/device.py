@@ -43,6 +43,7 @@ COMMANDS = {
     "sim.load_scene": ("idle", "fault"),
     "sim.reset": STATES,
     "sim.inject_fault": STATES,
+    "sim.time_scale": STATES,
 }
 PARAMETERS = {
     # name: (units, low, high, readonly, description)
@@ -81,6 +82,7 @@ class Device:
         self._replies: OrderedDict = OrderedDict()
         self._lease_token: str | None = None
         self._lease_until = -math.inf
+        self.time_scale = 1.0  # instrument seconds per wall second; inf: as fast as it runs
         self._load(scene)
         self.now = now
 
@@ -308,6 +310,13 @@ class Device:
             self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
         elif command == "sim.inject_fault":
             self._trip(str(args.get("text", "injected fault")))
+        elif command == "sim.time_scale":
+            f = args.get("factor")
+            if f == "max":
+                f = float("inf")
+            if isinstance(f, bool) or not isinstance(f, (int, float)) or not f > 0:
+                raise LFAError("RangeError", "sim.time_scale needs args.factor > 0 or 'max'", "factor")
+            self.time_scale = float(f)
         return {"state": self.state}
 
     def _trip(self, text: str):

@@ -79,7 +79,11 @@ class Server:
             s.setsockopt(zmq.LINGER, 100)
         self.router.setsockopt(zmq.MAXMSGSIZE, P.MAX_MESSAGE + 4096)
         self.router.setsockopt(zmq.ROUTER_MANDATORY, 0)
-        self.pub.setsockopt(zmq.SNDHWM, 1000)
+        # at most 100 blocks queued per subscriber, and a kernel buffer of a few blocks: a slow
+        # subscriber then loses blocks (visibly, and fetchable from the ring) instead of
+        # piling up tens of MB in socket buffers
+        self.pub.setsockopt(zmq.SNDHWM, 100)
+        self.pub.setsockopt(zmq.SNDBUF, 1 << 16)
         if secure:
             from zmq.auth import load_certificate
             from zmq.auth.thread import ThreadAuthenticator
@@ -95,6 +99,7 @@ class Server:
         self.router.bind(bind)
         self.pub.bind(self.data_bind)
         self.device = Device(scene, lease_time=lease_time, block_seconds=block_seconds, now=time.monotonic())
+        self.device.time_scale = speed
         self.running = True
 
     def _reply(self, ident, frame):
@@ -127,11 +132,12 @@ class Server:
 
     def run(self):
         dev = self.device
-        block_wall = dev.block_seconds / self.speed if self.speed != float("inf") else 0.0
         next_due = time.monotonic()
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
         while self.running:
+            scale = dev.time_scale  # sim.time_scale may change it
+            block_wall = dev.block_seconds / scale if scale != float("inf") else 0.0
             now = time.monotonic()
             wait = max(0.0, next_due - now)
             events = dict(poller.poll(int(wait * 1000) if block_wall else 0))

@@ -207,18 +207,19 @@ def request_id_of(frame: bytes):
 
 
 def encode_reply(rid, value=None, error: LFAError | None = None, **extra) -> bytes:
+    """A reply frame; replies may carry data (``fetch``), so they may be up to ``MAX_BLOCK``."""
     msg = {"v": VERSION, "id": rid, "ok": error is None}
     if error is not None:
         msg["error"] = error.as_dict()
     else:
         msg["value"] = value
     msg.update(extra)
-    return pack(msg)
+    return pack(msg, limit=MAX_BLOCK)
 
 
 def decode_reply(frame: bytes) -> dict:
     """``{"id", "ok", "value" | "error", ...}``; raises :class:`ProtocolError` if malformed."""
-    msg = unpack(frame)
+    msg = unpack(frame, limit=MAX_BLOCK)
     if not isinstance(msg, dict) or msg.get("v") != VERSION or "ok" not in msg or "id" not in msg:
         raise ProtocolError("not an lfa-zmq reply")
     if not msg["ok"]:

@@ -247,3 +247,68 @@ def test_non_loopback_binds_need_curve_and_admit_only_listed_clients(server_fact
              client_key=str(keys / "mallory.key_secret")) as mallory:  # fmt: skip
         with pytest.raises(LFAError):
             mallory.identify()
+
+
+def test_missed_blocks_show_in_the_sequence_and_can_be_fetched(server_factory):
+    srv = server_factory(speed="20").wait_ready()  # 200 blocks a second
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        endpoint = lfa.identify()["data_endpoint"]
+        ctx = zmq.Context.instance()
+
+        def subscriber():
+            sub = ctx.socket(zmq.SUB)
+            sub.setsockopt(zmq.LINGER, 0)
+            sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)
+            sub.connect(endpoint)
+            return sub
+
+        def next_seq(sub):
+            assert sub.poll(10_000)
+            return P.decode_block(sub.recv_multipart()[1])["seq"]
+
+        sub = subscriber()
+        before = [next_seq(sub) for _ in range(5)]
+        assert before == list(range(before[0], before[0] + 5))
+        sub.close(linger=0)
+        time.sleep(0.5)  # cut off: about 100 blocks go by
+        sub = subscriber()
+        try:
+            after = next_seq(sub)
+            missing = list(range(before[-1] + 1, after))
+            assert len(missing) > 20  # the gap shows in the sequence numbers
+            got = []
+            for a in range(missing[0], missing[-1] + 1, 100):
+                b = min(a + 99, missing[-1])
+                got += lfa.request("fetch", args={"from_seq": a, "to_seq": b})
+            assert [blk["seq"] for blk in got] == missing
+            assert all(blk["channels"]["normal_force"].size == 1000 for blk in got)
+            future = lfa.status()["seq"] + 10_000
+            with pytest.raises(LFAError) as err:  # not in the ring: an error, never partial data
+                lfa.request("fetch", args={"from_seq": future, "to_seq": future + 1})
+            assert err.value.error_class == "RangeError"
+        finally:
+            sub.close(linger=0)
+
+
+def test_sim_namespace_and_describe(server_factory):
+    srv = server_factory(speed="realtime").wait_ready()
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        d = lfa.describe()
+        assert d["normal_force_setpoint"]["units"] == "N" and d["state"]["readonly"]
+        assert "sim.load_scene" in d["commands"]
+        with lfa.control():
+            lfa.do("sim.time_scale", factor=50)
+            s0 = lfa.status()["time"]
+            time.sleep(0.5)
+            assert lfa.status()["time"] - s0 > 5.0  # 50x
+            lfa.do("sim.load_scene", scene="table1")
+            assert lfa.identify()["scene"] == "table1"
+            with pytest.raises(LFAError) as err:
+                lfa.do("sim.load_scene", scene="nosuch")
+            assert err.value.error_class == "RangeError"
+            with pytest.raises(LFAError) as err:
+                lfa.change("normal_force_setpoint", 1.0)
+            assert err.value.error_class == "RangeError" and err.value.field == "value"
+            with pytest.raises(LFAError) as err:
+                lfa.change("state", "idle")
+            assert err.value.error_class == "ReadOnly"
