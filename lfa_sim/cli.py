@@ -646,7 +646,7 @@ def cmd_serve(args) -> int:
     )
     serve(
         scene=args.scene, bind=args.bind, data_bind=args.data_bind, speed=speed, lease_time=lease,
-        server_key=args.server_key, client_keys=args.client_keys,
+        server_key=args.server_key, client_keys=args.client_keys, record=args.record,
     )  # fmt: skip
     return 0
 
@@ -673,6 +673,26 @@ def cmd_bench_realtime(args) -> int:
         f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
         f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
     ]
+    _emit(args, res, "\n".join(lines))
+    return 0
+
+
+def cmd_bench_interface(args) -> int:
+    from . import bench
+
+    seconds = _positive("--seconds", args.seconds, "s")
+    log = (lambda msg: None) if args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    res = bench.interface(seconds, args.scene, progress=log)
+    rt = res["round_trip_ms"]
+    lines = [
+        f"{res['seconds']:.0f} s of 10 kHz streaming at real time, scene {args.scene}",
+        f"  command round trip while streaming: p50 {rt['p50']:.2f} ms, p99 {rt['p99']:.2f} ms "
+        f"({rt['n']} pings)",
+    ]
+    for name, v in res["subscribers"].items():
+        ok = "consistent" if v["consistent"] else "INCONSISTENT"
+        lines.append(f"  {name:<13} received {v['received']:>6} blocks, gaps {v['gaps']:>6} ({ok})")
+    lines.append(f"  server CPU: {100 * res['server_cpu_fraction']:.1f}% of one core")
     _emit(args, res, "\n".join(lines))
     return 0
 
@@ -810,6 +830,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--data-bind", default=None, help="data endpoint (default: the command port + 1)")
     sv.add_argument("--speed", default="realtime", help="realtime (default), a factor such as 10, or max")
     sv.add_argument("--lease-time", default="2", metavar="S", help="control lease in s (default 2)")
+    sv.add_argument("--record", default=None, metavar="FILE.h5", help="record every block (NeXus HDF5, SWMR)")
     sv.add_argument("--server-key", default=None, help="the server's CurveZMQ NAME.key_secret file")
     sv.add_argument(
         "--client-keys", default=None, help="folder of the admitted clients' public NAME.key files"
@@ -891,6 +912,17 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--duration", default="3600", metavar="S", help="simulated seconds (default 3600)")
     rt.add_argument("--json", action="store_true", help="print machine-readable JSON")
     rt.set_defaults(func=cmd_bench_realtime)
+    bi = bsub.add_parser(
+        "interface",
+        help="the served instrument under load: round trips, subscribers' gaps, server CPU",
+        description="Serve a scene at real time; three subscribers keep up and one is throttled; a client "
+        "pings meanwhile. Prints the round-trip percentiles, every subscriber's gap count (checked "
+        "against the blocks it received) and the server's CPU use.",
+    )
+    bi.add_argument("--scene", default="fig6", help="scene (default fig6)")
+    bi.add_argument("--seconds", default="600", metavar="S", help="streaming time (default 600)")
+    bi.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    bi.set_defaults(func=cmd_bench_interface)
 
     f = sub.add_parser(
         "figures",

@@ -338,7 +338,7 @@ class Device:
         if not self.fault:
             if float(np.max(d["normal_force"])) > F_N_LIMIT:
                 self._trip(f"normal force above {F_N_LIMIT:g} N")
-            elif before in ("in_contact", "sliding") and np.any(flags & FLAG_PIEZO_STOP):
+            elif before in ("approaching", "in_contact", "sliding") and np.any(flags & FLAG_PIEZO_STOP):
                 self._trip("piezo at its range limit")
             elif before in ("in_contact", "sliding") and np.any(flags & FLAG_NO_CONTACT):
                 self._trip("contact lost")

@@ -57,7 +57,7 @@ def make_keys(folder: str, name: str) -> tuple[str, str]:
 class Server:
     def __init__(
         self, scene="table1", bind="tcp://127.0.0.1:5555", data_bind=None, speed=1.0, lease_time=2.0,
-        block_seconds=0.1, server_key=None, client_keys=None,
+        block_seconds=0.1, server_key=None, client_keys=None, record=None,
     ):  # fmt: skip
         if not (speed == float("inf") or speed > 0):
             raise ParameterError("--speed", speed, "realtime, a factor > 0, or max")
@@ -100,6 +100,16 @@ class Server:
         self.pub.bind(self.data_bind)
         self.device = Device(scene, lease_time=lease_time, block_seconds=block_seconds, now=time.monotonic())
         self.device.time_scale = speed
+        self.recorder = None
+        if record:
+            from . import __version__
+            from .recording import Recorder
+
+            info = self.device.identify()
+            self.recorder = Recorder(
+                record, info["sample_rate"], info["channels"], self.device.scene.as_dict(),
+                f"lfa-sim {__version__}", P.VERSION, title=f"lfa-sim serve {self.device.scene.name}",
+            )  # fmt: skip
         self.running = True
 
     def _reply(self, ident, frame):
@@ -152,6 +162,8 @@ class Server:
             dev.check_lease(now)
             if now >= next_due:
                 blk = dev.advance()
+                if self.recorder:
+                    self.recorder.add(blk["t0"], blk["channels"])
                 frame = P.encode_block(dev.session, blk["seq"], blk["t0"], blk["rate"], blk["channels"])
                 try:
                     self.pub.send_multipart([P.TOPIC_DATA, frame], zmq.NOBLOCK)
@@ -161,6 +173,8 @@ class Server:
         self.close()
 
     def close(self):
+        if self.recorder:
+            self.recorder.close()
         for s in (self.router, self.pub):
             s.close(linger=100)
         if self.auth:

@@ -33,6 +33,7 @@ FORBIDDEN = {
         "lfa_sim.numerics",
         "lfa_sim.cli",
     },
+    "lfa_sim/recording.py": {"zmq", "matplotlib", "lfa_sim.server", "lfa_sim.cli", "lfa_sim.engine"},
     "lfa_sim/device.py": {"zmq", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "lfa_sim/engine.py": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "lfa_sim/scenes": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},

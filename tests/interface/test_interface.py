@@ -1,5 +1,6 @@
 """The device over ZeroMQ: acquisition, control lease, observers, bad input, security."""
 
+import json
 import os
 import signal
 import subprocess
@@ -312,3 +313,31 @@ def test_sim_namespace_and_describe(server_factory):
             with pytest.raises(LFAError) as err:
                 lfa.change("state", "idle")
             assert err.value.error_class == "ReadOnly"
+
+
+def test_a_killed_recording_server_leaves_a_readable_file(server_factory, tmp_path):
+    import h5py
+
+    from lfa_sim.recording import read
+
+    path = tmp_path / "run.h5"
+    srv = server_factory("--record", str(path), speed="realtime").wait_ready()
+    with LFA(srv.endpoint, timeout=10) as lfa:
+        time.sleep(3.0)
+        produced = lfa.status()["seq"] * 1000  # samples published so far
+        srv.proc.send_signal(signal.SIGKILL)
+        srv.proc.wait(5)
+    d = read(path)
+    n = d["lateral_force"].size
+    assert n % 10_000 == 0 and n >= produced - 10_000 - 2_000  # all but the last second
+    assert np.allclose(np.diff(d["time"]), 1e-4)
+    with h5py.File(path, "r", swmr=True) as f:
+        entry = f["entry"]
+        assert entry.attrs["NX_class"] == "NXentry" and entry.attrs["default"] == "data"
+        data = entry["data"]
+        assert data.attrs["signal"] == "lateral_force" and data.attrs["axes"] == "time"
+        assert entry["instrument/normal_force/value"].attrs["units"] == "N"
+        assert entry["instrument/calibration"].attrs["NX_class"] == "NXparameters"
+        assert entry["instrument/calibration/springs.k_l"].attrs["units"] == "N/m"
+        note = json.loads(entry["note/data"][()])
+        assert note["protocol"] == P.VERSION and note["scene"]["name"] == "fig6"
