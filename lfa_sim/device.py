@@ -327,7 +327,14 @@ class Device:
     def advance(self) -> dict:
         """The next data block (a dict ready for the codec), after the interlocks."""
         before = self.state
-        block = self.engine.advance(self.block_samples)
+        try:
+            block = self.engine.advance(self.block_samples)
+        except LfaSimError as exc:
+            # the instrument failed, the device does not: latch it, start over retracted
+            text = f"hardware error: {exc}"
+            self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
+            self.fault = text
+            block = self.engine.advance(self.block_samples)
         d = block.data
         channels = {k: v for k, v in d.items() if k != "flags" and not k.startswith("true_")}
         flags = d["flags"].astype(np.uint16)

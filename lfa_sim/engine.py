@@ -41,7 +41,7 @@ from .instrument.springs import LeafSprings
 from .instrument.stage import N_STAGE, Stage, stage_step
 from .numerics import ros2
 from .numerics.kernels import REDUCED, SPRUNG
-from .numerics.rodas import OK, STATUS_TEXT
+from .numerics.rodas import OK, STATUS_TEXT, STEP_TOO_SMALL
 from .numerics.sprung_ros2 import WC_AGE, sprung_ros2
 from .numerics.sprung_ros2 import cache as sprung_cache
 from .physics import material, steady
@@ -132,6 +132,9 @@ N_ENGINE = 14
 CONTACT_DETECT = 0.02
 
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
+
+#: below this depth (m) a contact whose step size collapses is taken as pulled off
+PULL_OFF_DEPTH = 1e-9
 
 #: depth (m) from which a tip that reaches the surface starts indenting
 LANDING_SEED = 1e-12
@@ -256,6 +259,17 @@ def _ticks(
                     y, t, t + dt, t_sub, y_sub, k, rtol, atol, es[E_H], dt, 1000000, stats, wc
                 )
             es[E_H] = h
+            if status == STEP_TOO_SMALL and not ideal and y[2] < PULL_OFF_DEPTH:
+                # pulled off: the 1/z terms of Eq. (26) make the last nanometres singular;
+                # the tip leaves the surface here (what is left of the sub-samples is at it)
+                y[2] = 0.0
+                for j in range(ko, q):
+                    y_sub[j, 0] = y[0]
+                    y_sub[j, 1] = y[1]
+                    y_sub[j, 2] = 0.0
+                status = OK
+                ko = q
+                es[E_H] = 1e-7
             if status != OK or ko != q:
                 es[E_STATUS] = status if status != OK else 99
                 return i

@@ -4,12 +4,13 @@ Only the measured channels are used (never the simulator's truth), so the
 same functions judge a real instrument's data.  The criterion for
 stick-slip, over the second half of a record:
 
-1. smooth the lateral force over 1 ms (a moving average) to take out the
-   head noise;
-2. stick-slip when its peak-to-peak exceeds both 2% of its mean and ten times
+1. smooth the lateral force over 10 ms (a moving average) to take out the
+   head noise and the loop's kHz chatter;
+2. stick-slip when its peak-to-peak exceeds both 8% of its mean and ten times
    the noise (the rms of the raw signal about the smoothed one), and the
    oscillation is sustained: the peak-to-peak of the last quarter is at least
-   90% of that of the third.
+   70% of that of the third.  (Head noise in the loop makes the load, and so
+   the friction, wander by a few percent at sub-mN loads: 8% clears it.)
 """
 
 from __future__ import annotations
@@ -34,15 +35,15 @@ def regime(lateral_force: np.ndarray, sample_rate: float, whole: bool = False) -
     ``whole``: the record given is already the part to judge.
     """
     half = lateral_force if whole else lateral_force[lateral_force.size // 2 :]
-    n = max(1, int(round(1e-3 * sample_rate)))
+    n = max(1, int(round(10e-3 * sample_rate)))
     s = smooth(half, n)
     noise = float(np.std(half - s))
     q = s.size // 2
     amp3 = float(np.ptp(s[:q])) if q > 1 else 0.0
     amp4 = float(np.ptp(s[q:])) if q > 1 else 0.0
     mean = float(np.mean(np.abs(s))) if s.size else 0.0
-    big = amp4 > max(0.02 * mean, 10.0 * noise)
-    sustained = amp4 >= 0.9 * amp3
+    big = amp4 > max(0.08 * mean, 10.0 * noise)
+    sustained = amp4 >= 0.7 * amp3
     slip = bool(big and sustained)
     period = None
     if slip:

@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""The Fig. 5 experiment: a map of steady sliding against stick-slip over (v_s, F_n).
+
+For each drive speed the tip lands at the lowest load and slides. The load is
+then stepped up through the grid. At each point the script waits for the
+transient, records, and classifies from the measured lateral force alone.
+
+The criterion: smooth F_l over 10 ms. The point is stick-slip when, over the
+second half of the record, the peak-to-peak exceeds 8% of the mean force
+and ten times the noise, and the oscillation is sustained (the last quarter
+at least 70% of the third). Head noise in the loop makes the load, and so
+the friction, wander by a few percent at sub-mN loads; 8% clears that.
+
+Writes STEM.h5 (NeXus) and STEM.png. Open and closed circles show steady
+sliding and stick-slip. The model's linear-stability boundary (Eq. 26, Table I
+with the given k_l and R) is drawn over the map.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import model
+import numpy as np
+from _common import Progress, classify, fail, parser, plt, write_table
+from lfa_driver import LFA, LFAError
+
+
+def main(argv=None) -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--speeds", type=float, nargs="+", default=[2e-6, 5e-6, 12e-6, 28e-6],
+                   help="drive speeds in m/s")  # fmt: skip
+    p.add_argument("--forces", type=float, nargs="+", default=[0.4e-3, 0.8e-3, 2.5e-3, 5e-3],
+                   help="normal forces in N, ascending")  # fmt: skip
+    p.add_argument(
+        "--settle",
+        type=float,
+        default=15.0,
+        help="s of sliding before each record, at least 40 um / v_s (default 15)",
+    )
+    p.add_argument("--seconds", type=float, default=10.0,
+                   help="s recorded per point, at least 60 um / v_s (default 10)")  # fmt: skip
+    p.add_argument("--k-l", type=float, default=137.0, help="k_l of the model's boundary (N/m)")
+    p.add_argument("--R", type=float, default=4e-6, help="R of the model's boundary (m)")
+    a = p.parse_args(argv)
+    stem = a.out or "dynamic_map"
+    forces = sorted(a.forces)
+    grid = []
+    try:
+        with LFA(a.endpoint, timeout=a.timeout) as lfa:
+            info = lfa.identify()
+            rate = info["sample_rate"]
+            bar = Progress(len(a.speeds) * len(forces), "map", a.quiet)
+            with lfa.control():
+                for vs in a.speeds:
+                    lfa.approach(normal_force=forces[0])
+                    lfa.set_drive_speed(vs)
+                    lfa.start()
+                    # a stick-slip cycle takes about (tens of um of spring) / v_s: record a few
+                    settle = max(a.settle, 40e-6 / vs)
+                    record = max(a.seconds, 60e-6 / vs)
+                    for fn in forces:
+                        lfa.change("normal_force_setpoint", fn)
+                        lfa.acquire(seconds=settle)
+                        d = lfa.acquire(seconds=record)
+                        regime, period = classify(d["lateral_force"], rate)
+                        grid.append((vs, fn, regime == "stick-slip", period or 0.0))
+                        bar.update()
+                    lfa.stop()
+                    lfa.retract()
+            bar.close()
+    except LFAError as exc:
+        return fail(str(exc))
+    vs, fn, slip, period = (np.array([g[i] for g in grid]) for i in range(4))
+    params = dict(model.TABLE1, k_l=a.k_l, R=a.R)
+    fb = [model.boundary(params, v) for v in vs]
+    predicted = np.array([b is not None and f > b for f, b in zip(fn, fb)])
+    cols = {"drive_speed": vs, "normal_force": fn, "stick_slip": slip.astype(np.uint8), "period": period,
+            "model_unstable": predicted.astype(np.uint8)}  # fmt: skip
+    units = {
+        "drive_speed": "m/s",
+        "normal_force": "N",
+        "stick_slip": "1",
+        "period": "s",
+        "model_unstable": "1",
+    }
+    agree = float(np.mean(slip == predicted))
+    write_table(f"{stem}.h5", cols, units, info, "Fig. 5: dynamic map", "stick_slip", "drive_speed",
+                extra={"agreement": agree, "k_l": a.k_l, "R": a.R})  # fmt: skip
+    pl = plt()
+    fig, ax = pl.subplots(figsize=(6, 4.5), dpi=110)
+    ax.scatter(vs[~slip] * 1e6, fn[~slip] * 1e3, facecolors="none", edgecolors="k", label="steady sliding")
+    ax.scatter(vs[slip] * 1e6, fn[slip] * 1e3, color="k", label="stick-slip")
+    fine = np.geomspace(min(vs) * 0.8, max(vs) * 1.25, 80)
+    line = [model.boundary(params, v) for v in fine]
+    ax.plot(
+        fine * 1e6, [np.nan if b is None else b * 1e3 for b in line], "r-", label="linear stability, Eq. (26)"
+    )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("drive speed $v_s$ (µm/s)")
+    ax.set_ylabel("normal force $F_n$ (mN)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(f"{stem}.png")
+    pl.close(fig)
+    print(f"{len(grid)} points, {int(slip.sum())} stick-slip; agreement with Eq. (26): {100 * agree:.0f}%")
+    print(f"wrote {stem}.h5 and {stem}.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

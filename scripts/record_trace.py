@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""The Fig. 6 experiment: 10 kHz stick-slip at 7.2 mN and 28 um/s.
+
+Lands the tip under the feedback loop, starts the stage, lets the transient
+pass, records F_l(t) and the depth z(t) (piezo extension less the normal
+deflection), and writes STEM.h5 (NeXus) and STEM.png: F_l(t), z(t) and F_l
+against z, the limit cycle.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from _common import Progress, classify, fail, parser, plt, write_nexus
+from lfa_driver import LFA, LFAError
+
+
+def main(argv=None) -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--normal-force", type=float, default=7.2e-3, help="F_n setpoint in N (default 7.2e-3)")
+    p.add_argument("--drive-speed", type=float, default=28e-6, help="v_s in m/s (default 28e-6)")
+    p.add_argument("--settle", type=float, default=10.0, help="s of sliding before recording (default 10)")
+    p.add_argument("--seconds", type=float, default=10.0, help="s recorded (default 10)")
+    a = p.parse_args(argv)
+    stem = a.out or "fig6_trace"
+    try:
+        with LFA(a.endpoint, timeout=a.timeout) as lfa:
+            info = lfa.identify()
+            with lfa.control():
+                bar = Progress(4, "fig6", a.quiet)
+                lfa.approach(normal_force=a.normal_force)
+                bar.update()
+                lfa.set_drive_speed(a.drive_speed)
+                lfa.start()
+                lfa.acquire(seconds=a.settle)
+                bar.update()
+                data = lfa.acquire(seconds=a.seconds)
+                bar.update()
+                lfa.stop()
+                lfa.retract()
+                bar.update()
+                bar.close()
+    except LFAError as exc:
+        return fail(str(exc))
+    rate = info["sample_rate"]
+    regime, period = classify(data["lateral_force"], rate)
+    title = f"Fig. 6: F_n = {a.normal_force:g} N, v_s = {a.drive_speed:g} m/s"
+    write_nexus(
+        f"{stem}.h5", data, info["channels"], info, title, extra={"regime": regime, "period_s": period}
+    )
+    pl = plt()
+    fig, ax = pl.subplots(1, 3, figsize=(13, 3.8), dpi=110)
+    t = data["time"] - data["time"][0]
+    ax[0].plot(t, data["lateral_force"] * 1e3, lw=0.5)
+    ax[0].set_xlabel("time (s)")
+    ax[0].set_ylabel("lateral force $F_l$ (mN)")
+    ax[1].plot(t, data["depth"] * 1e6, lw=0.5, color="#c0392b")
+    ax[1].set_xlabel("time (s)")
+    ax[1].set_ylabel("depth z (µm)")
+    ax[2].plot(data["depth"] * 1e6, data["lateral_force"] * 1e3, lw=0.3, color="#27ae60")
+    ax[2].set_xlabel("depth z (µm)")
+    ax[2].set_ylabel("$F_l$ (mN)")
+    fig.suptitle(f"{regime}" + (f", period {period:.3g} s" if period else ""), fontsize=10)
+    fig.tight_layout()
+    fig.savefig(f"{stem}.png")
+    pl.close(fig)
+    print(f"{regime}; F_l {np.min(data['lateral_force']):.4g}..{np.max(data['lateral_force']):.4g} N; "
+          f"wrote {stem}.h5 and {stem}.png")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

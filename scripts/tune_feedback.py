@@ -1,0 +1,144 @@
+#!/usr/bin/env python3
+"""Tune the normal-force loop: step responses and the F_n excursion during slip over a grid of PI gains.
+
+For each (P-gain, integral time) it holds the tip in contact and steps the
+setpoint up by --step (relative), recording the rise time (10-90%), the
+overshoot and the settling time (within 5% of the step). It then slides at
+--drive-speed and records the largest |F_n - setpoint| / setpoint. It suggests
+the gains with the smallest excursion among those that settle with less than
+25% overshoot. Writes STEM.h5 (one row per gain pair) and STEM.png.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+
+import numpy as np
+from _common import Progress, fail, parser, plt, smooth, write_table
+from lfa_driver import LFA, LFAError
+
+
+def step_response(lfa, rate, fn, step, seconds):
+    """Subscribe, step the setpoint, and return the normal force around the step (N)."""
+    blocks = []
+    stream = lfa.stream()
+    blocks.append(next(stream)[0])
+    lfa.change("normal_force_setpoint", fn * (1 + step))
+    need = int(seconds * rate)
+    have = 0
+    for blk, gap in stream:
+        if gap:
+            raise LFAError("HardwareError", "the stream dropped blocks during a step response")
+        blocks.append(blk)
+        have += blk["channels"]["normal_force"].size
+        if have >= need:
+            break
+    stream.close()
+    return np.concatenate([b["channels"]["normal_force"] for b in blocks])
+
+
+def metrics(f, rate, f0, f1):
+    """Rise time (s), overshoot (1) and settling time (s) of a step from f0 to f1."""
+    s = smooth(f, max(1, int(rate * 1e-3)))
+    frac = (s - f0) / (f1 - f0)
+    i10 = np.argmax(frac >= 0.1)
+    i90 = np.argmax(frac >= 0.9)
+    if frac.max() < 0.9:
+        return np.inf, 0.0, np.inf
+    rise = (i90 - i10) / rate
+    over = max(0.0, float(frac[i10:].max() - 1.0))
+    outside = np.nonzero(np.abs(frac[i10:] - 1.0) > 0.05)[0]
+    settle = (outside[-1] + 1) / rate if outside.size else 0.0
+    if outside.size and outside[-1] >= frac[i10:].size - 1:
+        settle = np.inf  # never settled within the record
+    return rise, over, settle
+
+
+def main(argv=None) -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--gains", type=float, nargs="+", default=[2.5e-5, 5e-5, 1e-4], help="P-gains (m/N)")
+    p.add_argument("--integral-times", type=float, nargs="+", default=[1e-3, 2e-3, 4e-3], help="T_i (s)")
+    p.add_argument("--normal-force", type=float, default=7.2e-3, help="F_n setpoint (N)")
+    p.add_argument("--step", type=float, default=0.1, help="relative setpoint step (default 0.1)")
+    p.add_argument("--step-seconds", type=float, default=1.0, help="s recorded after each step (default 1)")
+    p.add_argument("--drive-speed", type=float, default=28e-6, help="v_s for the slip excursion (m/s)")
+    p.add_argument("--settle", type=float, default=8.0, help="s of sliding before the excursion record")
+    p.add_argument("--seconds", type=float, default=6.0, help="s of the excursion record")
+    a = p.parse_args(argv)
+    stem = a.out or "tune_feedback"
+    rows = []
+    traces = {}
+    try:
+        with LFA(a.endpoint, timeout=a.timeout) as lfa:
+            info = lfa.identify()
+            rate = info["sample_rate"]
+            pairs = list(itertools.product(a.gains, a.integral_times))
+            bar = Progress(len(pairs), "gains", a.quiet)
+            with lfa.control():
+                lfa.approach(normal_force=a.normal_force)
+                for gain, ti in pairs:
+                    lfa.change("normal_force_setpoint", a.normal_force)
+                    lfa.change("loop_gain", gain)
+                    lfa.change("loop_integral_time", ti)
+                    lfa.acquire(seconds=0.5)
+                    f = step_response(lfa, rate, a.normal_force, a.step, a.step_seconds)
+                    rise, over, settle = metrics(f, rate, a.normal_force, a.normal_force * (1 + a.step))
+                    traces[(gain, ti)] = f
+                    lfa.change("normal_force_setpoint", a.normal_force)
+                    lfa.set_drive_speed(a.drive_speed)
+                    lfa.start()
+                    lfa.acquire(seconds=a.settle)
+                    d = lfa.acquire(seconds=a.seconds)
+                    lfa.stop()
+                    exc = float(np.max(np.abs(d["normal_force"] - a.normal_force)) / a.normal_force)
+                    rows.append((gain, ti, rise, over, settle, exc))
+                    bar.update()
+                lfa.retract()
+            bar.close()
+    except LFAError as exc:
+        return fail(str(exc))
+    g, ti, rise, over, settle, exc = (np.array([r[i] for r in rows]) for i in range(6))
+    ok = np.isfinite(settle) & (over < 0.25)
+    best = int(np.argmin(np.where(ok, exc, np.inf))) if ok.any() else None
+    cols = {"gain": g, "integral_time": ti, "rise_time": rise, "overshoot": over, "settling_time": settle,
+            "normal_force_excursion": exc}  # fmt: skip
+    units = {"gain": "m/N", "integral_time": "s", "rise_time": "s", "overshoot": "1", "settling_time": "s",
+             "normal_force_excursion": "1"}  # fmt: skip
+    suggestion = None if best is None else {"gain": float(g[best]), "integral_time": float(ti[best])}
+    write_table(f"{stem}.h5", cols, units, info, "normal-force loop tuning", "normal_force_excursion", "gain",
+                extra={"suggested": suggestion, "step": a.step})  # fmt: skip
+    pl = plt()
+    fig, ax = pl.subplots(1, 2, figsize=(11, 4), dpi=110)
+    for (gg, tt), f in traces.items():
+        t = np.arange(f.size) / rate * 1e3
+        ax[0].plot(t, f * 1e3, lw=0.6, label=f"{gg:.2g} m/N, {tt * 1e3:.2g} ms")
+    ax[0].set_xlabel("time from the step's block (ms)")
+    ax[0].set_ylabel("measured $F_n$ (mN)")
+    ax[0].legend(fontsize=6)
+    sc = ax[1].scatter(g, ti * 1e3, c=exc * 100, s=120, cmap="viridis")
+    fig.colorbar(sc, ax=ax[1], label="F_n excursion during slip (%)")
+    if best is not None:
+        ax[1].scatter([g[best]], [ti[best] * 1e3], marker="x", color="r", s=150, label="suggested")
+        ax[1].legend(fontsize=8)
+    ax[1].set_xscale("log")
+    ax[1].set_yscale("log")
+    ax[1].set_xlabel("P-gain (m/N)")
+    ax[1].set_ylabel("integral time (ms)")
+    fig.tight_layout()
+    fig.savefig(f"{stem}.png")
+    pl.close(fig)
+    for r in rows:
+        print(f"gain {r[0]:.2g} m/N, T_i {r[1] * 1e3:.3g} ms: rise {r[2] * 1e3:.3g} ms, "
+              f"overshoot {100 * r[3]:.0f}%, settling {r[4] * 1e3:.3g} ms, "
+              f"excursion in slip {100 * r[5]:.2f}%")  # fmt: skip
+    if suggestion:
+        print(
+            f"suggested: gain {suggestion['gain']:.3g} m/N, integral time {suggestion['integral_time']:.3g} s"
+        )
+    print(f"wrote {stem}.h5 and {stem}.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

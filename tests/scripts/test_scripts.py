@@ -1,0 +1,104 @@
+"""Every acquisition script end to end, against a real server at --speed max."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from tests.interface.conftest import ServerProcess
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = ServerProcess(speed="max").wait_ready()
+    yield srv
+    srv.stop()
+
+
+def run(server, script, tmp_path, *args):
+    stem = tmp_path / script.removesuffix(".py")
+    cmd = [
+        sys.executable,
+        str(SCRIPTS / script),
+        "--endpoint",
+        server.endpoint,
+        "--out",
+        str(stem),
+        "--quiet",
+    ]
+    r = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (stem.with_suffix(".png")).stat().st_size > 10_000
+    f = h5py.File(stem.with_suffix(".h5"))
+    entry = f["entry"]
+    assert entry.attrs["NX_class"] == "NXentry" and entry.attrs["default"] == "data"
+    data = entry["data"]
+    assert data.attrs["NX_class"] == "NXdata" and data.attrs["signal"] in data
+    return r.stdout, f
+
+
+@pytest.mark.parametrize(
+    "script", ["record_trace.py", "friction_curve.py", "dynamic_map.py", "tune_feedback.py"]
+)
+def test_every_script_has_help(script):
+    r = subprocess.run(
+        [sys.executable, str(SCRIPTS / script), "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0 and "--endpoint" in r.stdout and "--out" in r.stdout
+
+
+def test_record_trace_is_fig6(server, tmp_path):
+    out, f = run(server, "record_trace.py", tmp_path, "--settle", "6", "--seconds", "4")
+    with f:
+        assert "stick-slip" in out
+        fl = f["entry/instrument/lateral_force/value"]
+        assert fl.shape == (40_000,) and fl.attrs["units"] == "N"
+        assert f["entry/instrument/depth/value"].attrs["units"] == "m"
+        assert json.loads(f["entry/note/data"][()])["regime"] == "stick-slip"
+
+
+def test_friction_curve_follows_eq28(server, tmp_path):
+    _, f = run(server, "friction_curve.py", tmp_path, "--settle", "4", "--seconds", "2")
+    with f:
+        ff = f["entry/data/friction_force"][()]
+        eq28 = f["entry/data/eq28"][()]
+        assert f["entry/data/drive_speed"].attrs["units"] == "m/s"
+        assert np.all(np.abs(ff / eq28 - 1) < 0.05)  # steady sliding carries Eq. (28)'s force
+
+
+def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server, tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("model", SCRIPTS / "model.py")
+    model = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(model)
+    forces = ["0.3e-3", "0.6e-3", "2.5e-3", "5e-3", "8e-3"]
+    _, f = run(server, "dynamic_map.py", tmp_path, "--speeds", "3e-6", "10e-6", "28e-6", "--forces", *forces)
+    with f:
+        vs = f["entry/data/drive_speed"][()]
+        fn = f["entry/data/normal_force"][()]
+        slip = f["entry/data/stick_slip"][()].astype(bool)
+    bound = np.array([model.boundary(model.TABLE1, v) for v in vs])
+    away = (fn > 1.5 * bound) | (fn < bound / 1.5)  # the map's resolution: a factor 1.5 in F_n
+    predicted = fn > bound
+    assert away.sum() >= 10
+    assert np.mean(slip[away] == predicted[away]) >= 0.9
+
+
+def test_tune_feedback_orders_and_suggests(server, tmp_path):
+    out, f = run(
+        server, "tune_feedback.py", tmp_path, "--gains", "2.5e-5", "1e-4", "--integral-times", "1e-3",
+        "--settle", "5", "--seconds", "4",
+    )  # fmt: skip
+    with f:
+        rise = f["entry/data/rise_time"][()]
+        gain = f["entry/data/gain"][()]
+        assert rise[np.argmax(gain)] < rise[np.argmin(gain)]  # a higher gain rises faster
+        assert f["entry/data/gain"].attrs["units"] == "m/N"
+    assert "suggested" in out
