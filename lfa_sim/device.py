@@ -32,14 +32,17 @@ from .engine import CHANNEL_UNITS, CHANNELS, FLAG_NO_CONTACT, FLAG_PIEZO_STOP, S
 from .errors import LfaSimError
 
 F_N_LIMIT = 150e-3  # N, the proven range of the instrument
-STATES = ("idle", "approaching", "in_contact", "sliding", "retracting", "fault")
+STATES = ("idle", "approaching", "in_contact", "sliding", "manual", "retracting", "fault")
 COMMANDS = {
     # command: states it is allowed in
     "approach": ("idle",),
     "start": ("in_contact",),
     "stop": ("sliding", "in_contact"),
-    "retract": ("approaching", "in_contact", "sliding", "retracting", "idle"),
+    "retract": ("approaching", "in_contact", "sliding", "manual", "retracting", "idle"),
+    "move_piezo": ("in_contact", "manual"),
+    "load_calibration": ("idle", "in_contact", "sliding", "manual"),
     "clear_fault": ("fault",),
+    "sim.reference_sample": ("idle",),
     "sim.load_scene": ("idle", "fault"),
     "sim.reset": STATES,
     "sim.inject_fault": STATES,
@@ -67,6 +70,7 @@ PARAMETERS = {
     "depth": ("m", None, None, True, "tip depth (piezo less normal deflection), last sample"),
     "piezo_extension": ("m", None, None, True, "piezo extension, last sample"),
     "stage_position": ("m", None, None, True, "stage position, last sample"),
+    "piezo_range": ("m", None, None, True, "travel of the piezo"),
 }
 DUPLICATE_MEMORY = 256  # replies remembered per device, for retried requests
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
@@ -113,6 +117,8 @@ class Device:
             return "approaching"
         if phase == "sliding":
             return "sliding"
+        if phase == "manual piezo":
+            return "manual"
         return "in_contact"
 
     def identify(self) -> dict:
@@ -150,6 +156,8 @@ class Device:
             return self.block_samples
         if name == "state":
             return self.state
+        if name == "piezo_range":
+            return self.engine.true.piezo.range
         if name == "fault":
             return self.fault
         if name == "time":
@@ -294,6 +302,27 @@ class Device:
             e.stop()
         elif command == "retract":
             e.retract()
+        elif command == "move_piezo":
+            x = args.get("extension")
+            rng = e.true.piezo.range
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not (0.0 <= x <= rng):
+                raise LFAError("RangeError", f"extension = {x!r}: expected 0 to {rng:g} m", "extension")
+            e.set_piezo(float(x))  # the loop is off; the stage runs at drive_speed
+            e.sp[0] = e.drive_speed
+        elif command == "load_calibration":
+            try:
+                e.apply_calibration(
+                    float(args["lateral_sensitivity"]),
+                    float(args["normal_sensitivity"]),
+                    float(args["cross_nl"]),
+                )
+            except (KeyError, TypeError, ValueError):
+                text = "load_calibration needs lateral_sensitivity, normal_sensitivity (V/m) and cross_nl"
+                raise LFAError("WrongType", text, "args") from None
+            except LfaSimError as exc:
+                raise LFAError("RangeError", str(exc), "args") from None
+        elif command == "sim.reference_sample":
+            e.use_reference_sample(bool(args.get("on", True)))
         elif command == "clear_fault":
             if not e.retracted:
                 raise LFAError("IsBusy", "the tip is still retracting", "name")

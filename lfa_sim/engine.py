@@ -585,6 +585,25 @@ class Engine:
     def retracted(self) -> bool:
         return int(self.es[E_PHASE]) == RETRACT and self.es[E_EXT] <= self.misc[10] + 1e-9
 
+    def apply_calibration(self, lateral_sensitivity: float, normal_sensitivity: float, cross_nl: float):
+        """Compute the data with these constants from now on (what a calibration found)."""
+        for name, v in (
+            ("lateral_sensitivity", lateral_sensitivity),
+            ("normal_sensitivity", normal_sensitivity),
+        ):
+            if not (math.isfinite(v) and v > 0):
+                raise ParameterError(name, v, "a finite number > 0 V/m")
+        if not (math.isfinite(cross_nl) and 0 <= cross_nl <= 0.1):
+            raise ParameterError("cross_nl", cross_nl, "a number from 0 to 0.1")
+        from dataclasses import replace
+
+        springs = replace(self.nominal.springs, cross_nl=cross_nl)
+        self.nominal = replace(self.nominal, springs=springs)
+        kn = springs.stiffness()
+        self.kn[:] = [kn[0, 0], kn[0, 1], kn[1, 0], kn[1, 1]]
+        self.hv[6] = lateral_sensitivity
+        self.hv[9] = normal_sensitivity
+
     def use_reference_sample(self, rigid: bool = True):
         """Swap the sample for a rigid reference with a lateral stop at the stage's origin."""
         self.misc[7] = 1.0 if rigid else 0.0

@@ -1,7 +1,8 @@
 """HDF5 recordings in NeXus form, written as the data arrive.
 
-Layout (one file per run)::
+Layout (one file per run; ``protocols/RECORDING.md`` is the reference)::
 
+    /                           @default = "entry"
     /entry                      NXentry, @default = "data"
       title, start_time
       /instrument               NXinstrument
@@ -39,6 +40,8 @@ class Recorder:
         self.units = units
         self.f = h5py.File(path, "w", libver="latest")
         f = self.f
+        f.attrs["default"] = "entry"  # NeXus: where a viewer finds the default plot
+        f.attrs["creator"] = software
         entry = f.create_group("entry")
         _attrs(entry, NX_class="NXentry", default="data")
         entry.create_dataset("title", data=title or f"lfa-sim {scene.get('name', '')}")

@@ -59,6 +59,7 @@ def write_nexus(
     import h5py
 
     with h5py.File(path, "w") as f:
+        f.attrs["default"] = "entry"
         entry = f.create_group("entry")
         entry.attrs["NX_class"] = "NXentry"
         entry.attrs["default"] = "data"
@@ -96,6 +97,7 @@ def write_table(path, columns: dict, units: dict, info: dict, title: str, signal
     import h5py
 
     with h5py.File(path, "w") as f:
+        f.attrs["default"] = "entry"
         entry = f.create_group("entry")
         entry.attrs["NX_class"] = "NXentry"
         entry.attrs["default"] = "data"

@@ -332,6 +332,9 @@ def test_a_killed_recording_server_leaves_a_readable_file(server_factory, tmp_pa
     assert n % 10_000 == 0 and n >= produced - 10_000 - 2_000  # all but the last second
     assert np.allclose(np.diff(d["time"]), 1e-4)
     with h5py.File(path, "r", swmr=True) as f:
+        from tests.scripts.test_scripts import nexus_default_plot
+
+        assert nexus_default_plot(f).name == "/entry/data/lateral_force"
         entry = f["entry"]
         assert entry.attrs["NX_class"] == "NXentry" and entry.attrs["default"] == "data"
         data = entry["data"]

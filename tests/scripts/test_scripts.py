@@ -36,15 +36,25 @@ def run(server, script, tmp_path, *args):
     assert r.returncode == 0, r.stderr
     assert (stem.with_suffix(".png")).stat().st_size > 10_000
     f = h5py.File(stem.with_suffix(".h5"))
-    entry = f["entry"]
-    assert entry.attrs["NX_class"] == "NXentry" and entry.attrs["default"] == "data"
-    data = entry["data"]
-    assert data.attrs["NX_class"] == "NXdata" and data.attrs["signal"] in data
+    assert nexus_default_plot(f) is not None  # a NeXus viewer finds what to plot
     return r.stdout, f
 
 
+def nexus_default_plot(f):
+    """Follow NeXus @default from the root to an NXdata and its @signal, as a viewer does."""
+    entry = f[f.attrs["default"]]
+    assert entry.attrs["NX_class"] == "NXentry"
+    data = entry[entry.attrs["default"]]
+    assert data.attrs["NX_class"] == "NXdata"
+    signal = data[data.attrs["signal"]]
+    axes = data.attrs["axes"]
+    axis = data[axes if isinstance(axes, str) else axes[0]]
+    assert signal.shape[0] == axis.shape[0] and signal.attrs["units"]
+    return signal
+
+
 @pytest.mark.parametrize(
-    "script", ["record_trace.py", "friction_curve.py", "dynamic_map.py", "tune_feedback.py"]
+    "script", ["record_trace.py", "friction_curve.py", "dynamic_map.py", "tune_feedback.py", "calibrate.py"]
 )
 def test_every_script_has_help(script):
     r = subprocess.run(
@@ -102,3 +112,16 @@ def test_tune_feedback_orders_and_suggests(server, tmp_path):
         assert rise[np.argmax(gain)] < rise[np.argmin(gain)]  # a higher gain rises faster
         assert f["entry/data/gain"].attrs["units"] == "m/N"
     assert "suggested" in out
+
+
+def test_calibrate_recovers_the_true_constants(server, tmp_path):
+    from lfa_sim import scenes
+
+    out, f = run(server, "calibrate.py", tmp_path, "--apply")
+    f.close()
+    cal = json.loads((tmp_path / "calibrate.json").read_text())
+    true = scenes.load("fig6").true  # the server's instrument, as it really is
+    assert cal["lateral_sensitivity"] == pytest.approx(true.lateral_head.sensitivity, rel=0.1)
+    assert cal["normal_sensitivity"] == pytest.approx(true.normal_head.sensitivity, rel=0.1)
+    assert cal["cross_nl"] == pytest.approx(true.springs.cross_nl, rel=0.1)
+    assert "(loaded)" in out
