@@ -9,7 +9,9 @@ The states of a real instrument and the commands each allows::
     retracted and the stage stopped; clear_fault (once retracted) returns to idle.
 
 Interlocks, checked on every block: the measured F_n above 150 mN, the piezo at
-an end stop while in contact, contact lost while in contact or sliding.
+an end stop while approaching or in contact, contact lost while in contact or
+sliding, the stage at its travel limit while sliding (``home_stage``, when
+idle, sends it back).
 
 One client at a time holds the control lease (``lease acquire``), renewed by
 heartbeats (``lease renew``) within ``lease_time``; every write (``change``,
@@ -28,7 +30,7 @@ import numpy as np
 from lfa_protocol import VERSION, LFAError, Request
 
 from . import __version__, scenes
-from .engine import CHANNEL_UNITS, CHANNELS, FLAG_NO_CONTACT, FLAG_PIEZO_STOP, SLIDING
+from .engine import CHANNEL_UNITS, CHANNELS, FLAG_NO_CONTACT, FLAG_PIEZO_STOP, FLAG_STAGE_LIMIT, SLIDING
 from .errors import LfaSimError
 
 F_N_LIMIT = 150e-3  # N, the proven range of the instrument
@@ -42,6 +44,7 @@ COMMANDS = {
     "move_piezo": ("in_contact", "manual"),
     "load_calibration": ("idle", "in_contact", "sliding", "manual"),
     "clear_fault": ("fault",),
+    "home_stage": ("idle",),
     "sim.reference_sample": ("idle",),
     "sim.load_scene": ("idle", "fault"),
     "sim.reset": STATES,
@@ -321,6 +324,8 @@ class Device:
                 raise LFAError("WrongType", text, "args") from None
             except LfaSimError as exc:
                 raise LFAError("RangeError", str(exc), "args") from None
+        elif command == "home_stage":
+            e.home_stage()
         elif command == "sim.reference_sample":
             e.use_reference_sample(bool(args.get("on", True)))
         elif command == "clear_fault":
@@ -378,6 +383,8 @@ class Device:
                 self._trip("piezo at its range limit")
             elif before in ("in_contact", "sliding") and np.any(flags & FLAG_NO_CONTACT):
                 self._trip("contact lost")
+            elif before == "sliding" and np.any(flags & FLAG_STAGE_LIMIT):
+                self._trip("stage at its travel limit (home_stage sends it back)")
         out = {"seq": self.seq, "t0": block.t0, "rate": self.rate, "channels": channels, "state": self.state}
         self.ring.append(out)
         self.seq += 1

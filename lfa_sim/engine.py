@@ -581,6 +581,10 @@ class Engine:
         self.es[E_CMD] = max(self.es[E_CMD], self.es[E_EXT])
         self.es[E_PHASE] = RETRACT
 
+    def home_stage(self):
+        """Send the stage back to its origin (a rapid traverse, with the tip retracted)."""
+        self.stg[:] = 0.0
+
     @property
     def retracted(self) -> bool:
         return int(self.es[E_PHASE]) == RETRACT and self.es[E_EXT] <= self.misc[10] + 1e-9

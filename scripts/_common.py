@@ -154,3 +154,13 @@ def classify(lateral_force, sample_rate) -> tuple[str, float | None]:
         if up.size >= 2:
             period = float(np.median(np.diff(up))) / sample_rate
     return ("stick-slip" if slip else "steady"), period
+
+
+def record(lfa, path, seconds: float, title: str = "") -> dict:
+    """Acquire ``seconds`` of data through the driver and write them in the recording layout."""
+    info = lfa.identify()
+    data = lfa.acquire(seconds=seconds)
+    write_nexus(
+        path, data, info["channels"], info, title or f"{seconds:g} s from {info.get('scene', 'the LFA')}"
+    )
+    return data

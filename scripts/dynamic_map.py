@@ -52,6 +52,8 @@ def main(argv=None) -> int:
             rate = info["sample_rate"]
             bar = Progress(len(a.speeds) * len(forces), "map", a.quiet)
             with lfa.control():
+                if lfa.read("state") == "idle":
+                    lfa.do("home_stage")  # a full travel ahead
                 for vs in a.speeds:
                     lfa.approach(normal_force=forces[0])
                     lfa.set_drive_speed(vs)
@@ -68,6 +70,7 @@ def main(argv=None) -> int:
                         bar.update()
                     lfa.stop()
                     lfa.retract()
+                    lfa.do("home_stage")
             bar.close()
     except LFAError as exc:
         return fail(str(exc))

@@ -32,6 +32,8 @@ def main(argv=None) -> int:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             with lfa.control():
+                if lfa.read("state") == "idle":
+                    lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
                 bar = Progress(len(a.speeds), "speeds", a.quiet)
                 for vs in a.speeds:

@@ -28,6 +28,8 @@ def main(argv=None) -> int:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             with lfa.control():
+                if lfa.read("state") == "idle":
+                    lfa.do("home_stage")  # a full travel ahead
                 bar = Progress(4, "fig6", a.quiet)
                 lfa.approach(normal_force=a.normal_force)
                 bar.update()

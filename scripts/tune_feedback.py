@@ -76,6 +76,8 @@ def main(argv=None) -> int:
             pairs = list(itertools.product(a.gains, a.integral_times))
             bar = Progress(len(pairs), "gains", a.quiet)
             with lfa.control():
+                if lfa.read("state") == "idle":
+                    lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
                 for gain, ti in pairs:
                     lfa.change("normal_force_setpoint", a.normal_force)

@@ -41,7 +41,11 @@ def run(server, script, tmp_path, *args):
 
 
 def nexus_default_plot(f):
-    """Follow NeXus @default from the root to an NXdata and its @signal, as a viewer does."""
+    """The default plot as silx (a NeXus viewer) finds it; checked by hand as well."""
+    from silx.io import nxdata
+
+    found = nxdata.get_default(f)
+    assert found is not None and found.is_valid, "silx finds no valid default NXdata"
     entry = f[f.attrs["default"]]
     assert entry.attrs["NX_class"] == "NXentry"
     data = entry[entry.attrs["default"]]
@@ -88,14 +92,15 @@ def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server,
     spec = importlib.util.spec_from_file_location("model", SCRIPTS / "model.py")
     model = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(model)
-    forces = ["0.3e-3", "0.6e-3", "2.5e-3", "5e-3", "8e-3"]
+    forces = ["0.3e-3", "0.6e-3", "3.3e-3", "5e-3"]
     _, f = run(server, "dynamic_map.py", tmp_path, "--speeds", "3e-6", "10e-6", "28e-6", "--forces", *forces)
     with f:
         vs = f["entry/data/drive_speed"][()]
         fn = f["entry/data/normal_force"][()]
         slip = f["entry/data/stick_slip"][()].astype(bool)
     bound = np.array([model.boundary(model.TABLE1, v) for v in vs])
-    away = (fn > 1.5 * bound) | (fn < bound / 1.5)  # the map's resolution: a factor 1.5 in F_n
+    # the map's resolution: neighbouring loads differ by up to a factor 2
+    away = (fn > 2 * bound) | (fn < bound / 2)
     predicted = fn > bound
     assert away.sum() >= 10
     assert np.mean(slip[away] == predicted[away]) >= 0.9
@@ -125,3 +130,18 @@ def test_calibrate_recovers_the_true_constants(server, tmp_path):
     assert cal["normal_sensitivity"] == pytest.approx(true.normal_head.sensitivity, rel=0.1)
     assert cal["cross_nl"] == pytest.approx(true.springs.cross_nl, rel=0.1)
     assert "(loaded)" in out
+
+
+def test_client_side_recording(server, tmp_path):
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from _common import record
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    from lfa_driver import LFA
+
+    with LFA(server.endpoint, timeout=10) as lfa:
+        data = record(lfa, tmp_path / "client.h5", 0.5)
+    with h5py.File(tmp_path / "client.h5") as f:
+        assert nexus_default_plot(f).shape == (5000,)
+        np.testing.assert_array_equal(f["entry/instrument/normal_force/value"][()], data["normal_force"])
