@@ -345,8 +345,9 @@ def interface(seconds=600.0, scene_name="fig6", progress=print):
         rtts = []
         with LFA(endpoint, timeout=5.0) as lfa:
             with lfa.control():
+                lfa.do("home_stage")
                 lfa.approach(normal_force=7.2e-3, timeout=120)
-                lfa.set_drive_speed(28e-6)
+                lfa.set_drive_speed(10e-6)  # stick-slip, and 10 minutes stay within the 10 mm travel
                 lfa.start()
                 next_report = t0 + 60
                 while time.monotonic() - t0 < seconds:
@@ -357,6 +358,11 @@ def interface(seconds=600.0, scene_name="fig6", progress=print):
                     if time.monotonic() > next_report:
                         progress(f"  {time.monotonic() - t0:.0f} s streamed")
                         next_report += 60
+                state = lfa.read("state")
+                if state != "sliding":
+                    raise RuntimeError(
+                        f"the instrument left sliding during the bench: {state}, {lfa.read('fault')}"
+                    )
                 lfa.stop()
         wall = time.monotonic() - t0
         cpu = cpu_seconds() - cpu0
