@@ -36,10 +36,10 @@ def main(argv=None) -> int:
         "--settle",
         type=float,
         default=15.0,
-        help="s of sliding before each record, at least 40 um / v_s (default 15)",
+        help="s of sliding before each record, at least 60 um / v_s (default 15)",
     )
     p.add_argument("--seconds", type=float, default=10.0,
-                   help="s recorded per point, at least 60 um / v_s (default 10)")  # fmt: skip
+                   help="s recorded per point, at least 120 um / v_s (default 10)")  # fmt: skip
     p.add_argument("--k-l", type=float, default=137.0, help="k_l of the model's boundary (N/m)")
     p.add_argument("--R", type=float, default=4e-6, help="R of the model's boundary (m)")
     a = p.parse_args(argv)
@@ -59,8 +59,8 @@ def main(argv=None) -> int:
                     lfa.set_drive_speed(vs)
                     lfa.start()
                     # a stick-slip cycle takes about (tens of um of spring) / v_s: record a few
-                    settle = max(a.settle, 40e-6 / vs)
-                    record = max(a.seconds, 60e-6 / vs)
+                    settle = max(a.settle, 60e-6 / vs)
+                    record = max(a.seconds, 120e-6 / vs)
                     for fn in forces:
                         lfa.change("normal_force_setpoint", fn)
                         lfa.acquire(seconds=settle)

@@ -93,7 +93,8 @@ def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server,
     model = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(model)
     forces = ["0.3e-3", "0.6e-3", "3.3e-3", "5e-3"]
-    _, f = run(server, "dynamic_map.py", tmp_path, "--speeds", "3e-6", "10e-6", "28e-6", "--forces", *forces)
+    speeds = ["3e-6", "6e-6", "12e-6", "28e-6"]
+    _, f = run(server, "dynamic_map.py", tmp_path, "--speeds", *speeds, "--forces", *forces)
     with f:
         vs = f["entry/data/drive_speed"][()]
         fn = f["entry/data/normal_force"][()]
@@ -102,7 +103,7 @@ def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server,
     # the map's resolution: neighbouring loads differ by up to a factor 2
     away = (fn > 2 * bound) | (fn < bound / 2)
     predicted = fn > bound
-    assert away.sum() >= 10
+    assert away.sum() >= 12
     assert np.mean(slip[away] == predicted[away]) >= 0.9
 
 
