@@ -248,6 +248,7 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
     import tracemalloc
 
     from . import scenes
+    from .engine import E_SAMPLES
 
     sc = scenes.load(scene_name)
     eng = sc.engine()
@@ -277,7 +278,7 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
         "python_memory_last_chunk_bytes": int(mem[-1]),
         "max_rss_bytes": int(rss_kb) * 1024,
         "compile_seconds": compile_s,
-        "steps_per_sample": float(eng.stats[0]) / max(1.0, float(eng.es[10])),
+        "steps_per_sample": float(eng.stats[0]) / max(1.0, float(eng.es[E_SAMPLES])),
     }
 
 

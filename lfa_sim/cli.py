@@ -332,8 +332,7 @@ def cmd_explain(args) -> int:
     duration = _positive("--duration", args.duration, "s")
     target = _positive("--error-target", args.error_target, "")
     pl = plan(p, fn, vs, duration, target, args.model)
-    unstable = pl.reasons[0].startswith("steady sliding is unstable")
-    if args.model == "auto" and pl.model != "quasistatic" and unstable:
+    if args.model == "auto" and pl.model != "quasistatic" and not pl.stable:
         # stick-slip: the inertia error is measured on the run itself
         from .trajectory import simulate
 
@@ -537,7 +536,7 @@ def _scene_overrides(sc, assignments):
 
 
 class _RunWriter:
-    """Streams blocks to .h5 (one resizable dataset per channel, @units) or .csv."""
+    """Streams blocks to .h5 (the recording layout, :class:`lfa_sim.recording.Recorder`) or .csv."""
 
     def __init__(self, path, sc, units):
         self.path = path
@@ -546,12 +545,15 @@ class _RunWriter:
         self.sc = sc
         self.blocks = []
         if self.ext in (".h5", ".hdf5"):
-            import h5py
+            from lfa_protocol import VERSION
 
-            self.f = h5py.File(path, "w")
-            self.f.attrs["scene"] = json.dumps(sc.as_dict())
-            self.f.attrs["software"] = f"lfa-sim {__version__}"
-            self.ds = {}
+            from .recording import Recorder
+
+            rate = sc.nominal.daq.sample_rate
+            software = f"lfa-sim {__version__}"
+            self.rec = Recorder(
+                path, rate, units, sc.as_dict(), software, VERSION, title=f"lfa-sim run {sc.name}"
+            )
         elif self.ext == ".csv":
             self.fh = open(path, "w")
             self.header = False
@@ -559,16 +561,7 @@ class _RunWriter:
     def add(self, block):
         d = block.data
         if self.ext in (".h5", ".hdf5"):
-            for k, v in d.items():
-                if k not in self.ds:
-                    self.ds[k] = self.f.create_dataset(
-                        k, data=v, maxshape=(None,), chunks=(min(v.size, 10000),)
-                    )
-                    self.ds[k].attrs["units"] = "s" if k == "time" else self.units[k]
-                else:
-                    ds = self.ds[k]
-                    ds.resize((ds.shape[0] + v.size,))
-                    ds[-v.size :] = v
+            self.rec.add(block.t0, d)
         elif self.ext == ".csv":
             keys = ["time", *self.units]
             if not self.header:
@@ -584,7 +577,7 @@ class _RunWriter:
 
     def close(self):
         if self.ext in (".h5", ".hdf5"):
-            self.f.close()
+            self.rec.close()
         elif self.ext == ".csv":
             self.fh.close()
         elif self.blocks:

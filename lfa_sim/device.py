@@ -85,7 +85,6 @@ class Device:
     def __init__(self, scene: str = "table1", lease_time: float = 2.0, block_seconds: float = 0.1, now=0.0):
         self.lease_time = float(lease_time)
         self.block_seconds = float(block_seconds)
-        self.session = secrets.token_hex(8)
         self._replies: OrderedDict = OrderedDict()
         self._lease_token: str | None = None
         self._lease_until = -math.inf
@@ -101,6 +100,7 @@ class Device:
         self.engine.warm_up()
         self.rate = self.engine.sample_rate
         self.block_samples = max(1, int(round(self.block_seconds * self.rate)))
+        self.session = secrets.token_hex(8)  # a new scene or a reset is a new session: seq restarts
         self.seq = 0
         self.ring: deque = deque(maxlen=RING_BLOCKS)
         self.fault = ""

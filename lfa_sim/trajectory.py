@@ -36,6 +36,7 @@ class Plan:
     error_target: float
     dropped: dict = field(default_factory=dict)  # effect -> estimated relative error
     reasons: list = field(default_factory=list)
+    stable: bool = True  # steady sliding linearly stable at the operating point
 
 
 @dataclass
@@ -105,8 +106,8 @@ def plan(
     * **regularisation** (arctan -> exact Bingham): ``v_c`` against the
       slowest speed, ``(4/pi^2) v_c / v_min``.
     """
-    pl = Plan(model=model, law="arctan", error_target=error_target)
     fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
+    pl = Plan(model=model, law="arctan", error_target=error_target, stable=fa.stable)
     lam0 = fa.slow_eigenvalue
     if fa.stable:
         tau = float(_inertia_time(p, fa.depth))
@@ -430,7 +431,7 @@ def simulate(
     if model != "auto":
         return _simulate_tier(*args, model, rtol, error_target, **kw)
     pl = plan(p, normal_force, drive_speed, duration, error_target, "auto", sample_rate)
-    if pl.model == "quasistatic" or not pl.reasons[0].startswith("steady sliding is unstable"):
+    if pl.model == "quasistatic" or pl.stable:
         return _simulate_tier(*args, pl.model, rtol, error_target, **kw)
     candidate = _simulate_tier(*args, "quasistatic", rtol, error_target, **kw)
     check_rtol = min(rtol if rtol is not None else 1.0, max(min(error_target * 0.1, 1e-6), 1e-12))

@@ -69,8 +69,10 @@ def test_run_command_reports_regime_excursion_and_speed(tmp_path):
     import h5py
 
     with h5py.File(out) as f:
-        assert f["time"].shape == (160_000,) and f["normal_force"].attrs["units"] == "N"
-        assert json.loads(f.attrs["scene"])["name"] == "fig6"
+        fn = f["entry/instrument/normal_force/value"]
+        assert fn.shape == (160_000,) and fn.attrs["units"] == "N"
+        assert f["entry/instrument/normal_force/time"].shape == (160_000,)
+        assert json.loads(f["entry/note/data"][()])["scene"]["name"] == "fig6"
 
 
 def test_run_command_set_and_errors(tmp_path):

@@ -70,7 +70,6 @@ class LFA:
         self._lock = threading.Lock()
         self._heartbeat: threading.Thread | None = None
         self._stop_heartbeat = threading.Event()
-        self._info: dict | None = None
 
     def _secure(self, s):
         if self._curve:
@@ -130,8 +129,7 @@ class LFA:
 
     # -- the instrument ------------------------------------------------------------
     def identify(self) -> dict:
-        self._info = self.request("identify")
-        return self._info
+        return self.request("identify")
 
     def describe(self) -> dict:
         return self.request("describe")
@@ -212,7 +210,7 @@ class LFA:
     # -- data ----------------------------------------------------------------------
     def stream(self, timeout: float | None = None):
         """Blocks as they are published: ``(block, gap)`` with ``gap`` the number of blocks missed."""
-        info = self._info or self.identify()
+        info = self.identify()  # the current session: a new scene restarts the sequence
         sub = self._secure(self._ctx.socket(zmq.SUB))
         sub.setsockopt(zmq.LINGER, 0)
         sub.setsockopt(zmq.RCVHWM, 100_000)
@@ -241,7 +239,7 @@ class LFA:
         Blocks the live stream dropped are fetched from the instrument's ring;
         if they are gone, :class:`LFAError` is raised: never partial data.
         """
-        info = self._info or self.identify()
+        info = self.identify()
         rate = float(info["sample_rate"])
         need = int(round(seconds * rate))
         if need < 1:

@@ -43,7 +43,9 @@ from ..physics.systems import (
     reduced_jac,
     reduced_rhs,
     sprung_forces,
-    sprung_jac,
+    sprung_jacobian,
+    sprung_rates,
+    sprung_time_derivative,
 )
 
 FULL = 0
@@ -61,6 +63,7 @@ MODE_FORWARD = 1
 MODE_BACKWARD = -1
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
+jit_inline = njit(nogil=True, error_model="numpy", inline="always")  # the tick loop's hot path
 
 
 @jit
@@ -126,17 +129,7 @@ def rhs(tier, mode, t, y, p, out):
         out[3] = -p[I_KL] * y[0] * vs
         out[4] = stress(v, p) * friction_area_k(y[2], p) * v
     elif tier == SPRUNG:
-        # Eq. (26) loaded through the unit (as systems.sprung_rhs, written out here so
-        # that the stress and the area serve the quadratures too: this runs every tick);
-        # work of the drive and the piezo, dissipation by sliding and by indentation
-        v = y[1] + vs
-        fn, fl = sprung_forces(t, y[0], y[2], p)
-        ff = stress(v, p) * friction_area_k(y[2], p)
-        out[0] = y[1]
-        out[1] = (fl - ff) / p[I_M]
-        out[2] = depth_rate_at(v, y[2], fn, p)
-        out[3] = fl * vs + fn * p[I_UDOT]
-        out[4] = ff * v + fn * out[2]
+        out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
     else:
         v = qs_speed_mode(y[0], y[1], p, mode)
         out[0] = v - vs
@@ -154,17 +147,12 @@ def jac(tier, mode, t, y, p, out):
             out[i, j] = 0.0
     vs = p[I_VS]
     if tier == SPRUNG:
-        sprung_jac(t, y, p, out[:3, :3])
-        v = y[1] + vs
-        z = y[2]
-        fn, _ = sprung_forces(t, y[0], z, p)
-        zdot = depth_rate_at(v, z, fn, p)
-        out[3, 0] = -p[I_KLL] * vs - p[I_KNL] * p[I_UDOT]
-        out[3, 2] = -p[I_KLN] * vs - p[I_KNN] * p[I_UDOT]
-        area = friction_area_k(z, p)
-        out[4, 0] = -p[I_KNL] * zdot + fn * out[2, 0]
-        out[4, 1] = (stress_slope(v, p) * v + stress(v, p)) * area + fn * out[2, 1]
-        out[4, 2] = stress(v, p) * v * friction_area_slope_k(z, p) - p[I_KNN] * zdot + fn * out[2, 2]
+        j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2 = sprung_jacobian_augmented(t, y[0], y[1], y[2], p)
+        out[0, 1] = 1.0
+        out[1, 0], out[1, 1], out[1, 2] = j10, j11, j12
+        out[2, 0], out[2, 1], out[2, 2] = j20, j21, j22
+        out[3, 0], out[3, 2] = w0, w2
+        out[4, 0], out[4, 1], out[4, 2] = d0, d1, d2
     elif tier == FULL or tier == REDUCED:
         if tier == FULL:
             full_jac(t, y, p, out[:4, :4])
@@ -186,6 +174,45 @@ def jac(tier, mode, t, y, p, out):
         fl = -p[I_KL] * y[0]
         out[3, 0] = -p[I_KL] * v + fl * out[0, 0]
         out[3, 1] = fl * out[0, 1]
+
+
+# -- the sprung tier with its quadratures, in scalars: the one source for the array
+# kernels above and for the tick-loop stepper (numerics.sprung_ros2)
+@jit_inline
+def sprung_f(t, x1, x2, z, p):
+    """``(x1', x2', z', W', D')``: work of the drive and the piezo, dissipation by sliding
+    and by indentation."""
+    dx1, dx2, zd, fn, fl, ff = sprung_rates(t, x1, x2, z, p)
+    v = x2 + p[I_VS]
+    return dx1, dx2, zd, fl * p[I_VS] + fn * p[I_UDOT], ff * v + fn * zd
+
+
+@jit_inline
+def sprung_jacobian_augmented(t, x1, x2, z, p):
+    """The physical nonzeros ``J10 J11 J12 J20 J21 J22`` and the quadrature rows
+    ``dW'/dx1, dW'/dz, dD'/dx1, dD'/dx2, dD'/dz``."""
+    j10, j11, j12, j20, j21, j22 = sprung_jacobian(t, x1, x2, z, p)
+    v = x2 + p[I_VS]
+    vs = p[I_VS]
+    ud = p[I_UDOT]
+    fn, _ = sprung_forces(t, x1, z, p)
+    zd = depth_rate_at(v, z, fn, p)
+    area = friction_area_k(z, p)
+    s = stress(v, p)
+    w0 = -p[I_KLL] * vs - p[I_KNL] * ud
+    w2 = -p[I_KLN] * vs - p[I_KNN] * ud
+    d0 = -p[I_KNL] * zd + fn * j20
+    d1 = (stress_slope(v, p) * v + s) * area + fn * j21
+    d2 = s * v * friction_area_slope_k(z, p) - p[I_KNN] * zd + fn * j22
+    return j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2
+
+
+@jit_inline
+def sprung_ft(t, z, zd, fn, p):
+    """``df/dt`` at fixed state (the piezo moves) of ``(x2', z', W', D')``; ``x1'`` has none."""
+    ud = p[I_UDOT]
+    f1, f2 = sprung_time_derivative(z, p)
+    return f1, f2, p[I_KLN] * ud * p[I_VS] + p[I_KNN] * ud * ud, p[I_KNN] * ud * zd + fn * f2
 
 
 @jit

@@ -27,9 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..physics.parameters import I_KLN, I_KNN, I_UDOT, I_VS
-from ..physics.systems import sprung_forces, sprung_time_derivative
-from .kernels import SPRUNG, jac, rhs
+from ..physics.systems import sprung_forces
+from .kernels import SPRUNG, jac, rhs, sprung_ft
 from .rodas import (
     MAX_STEPS,
     NOT_FINITE,
@@ -77,17 +76,13 @@ def workspace(n: int, n_ctrl: int) -> tuple:
 
 @jit
 def _time_derivative(tier, t, y, p, f, out):
-    n = y.size
-    for i in range(n):
+    """``df/dt`` at fixed state: nonzero only in the sprung tier, where the piezo moves."""
+    for i in range(y.size):
         out[i] = 0.0
     if tier != SPRUNG:
         return
-    sprung_time_derivative(t, y, p, out)
-    # d/dt of the quadratures W' = F_l v_s + F_n u' and D' = F_f x' + F_n z'
-    udot = p[I_UDOT]
     fn, _ = sprung_forces(t, y[0], y[2], p)
-    out[3] = p[I_KLN] * udot * p[I_VS] + p[I_KNN] * udot * udot
-    out[4] = p[I_KNN] * udot * f[2] + fn * out[2]
+    out[1], out[2], out[3], out[4] = sprung_ft(t, y[2], f[2], fn, p)
 
 
 @jit_inline

@@ -1,7 +1,8 @@
 """ROS2 on the sprung tier, written out in scalars: the instrument's tick-loop stepper.
 
-The same method, step-size control and dense output as :mod:`ros2` (and the
-tests hold the two to round-off), specialised to the sprung tier's five
+The same method, step-size control and dense output as :mod:`ros2`, on the
+same scalar sources (``kernels.sprung_f``, ``sprung_jacobian_augmented``,
+``sprung_ft``; the tests hold the two steppers to round-off), specialised to the sprung tier's five
 components ``(x1, x2, z, W, D)``: the state lives in registers, the 3 x 3
 iteration matrix is inverted once per Jacobian and step size (cofactors) and
 applied as a matrix-vector product.  In numba a loop over five array
@@ -15,19 +16,17 @@ import math
 
 from numba import njit
 
-from ..physics.contact import friction_area_k, friction_area_slope_k
-from ..physics.material import stress, stress_slope
-from ..physics.parameters import I_ETA, I_KLL, I_KLN, I_KNL, I_KNN, I_L, I_M, I_R, I_UDOT, I_VS, I_Z0
-from ..physics.systems import Z_FLOOR, depth_rate_at, sprung_forces
+from ..physics.systems import sprung_forces
+from .kernels import sprung_f, sprung_ft, sprung_jacobian_augmented
 from .rodas import MAX_STEPS, NOT_FINITE, OK, S_JAC, S_REJECTED, S_RHS, S_STEPS, SINGULAR, STEP_TOO_SMALL
-from .ros2 import J_AGE, J_H, JAC_REUSE
+from .ros2 import JAC_REUSE
 from .tableaus import ROS2_GAMMA
 
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 jit = njit(cache=True, nogil=True, error_model="numpy")
 
 # slots of the cache ``wc``: J (7 nonzeros of the physical block, 5 of the quadrature rows),
-# W^-1 (9), then J_AGE/J_H as in ros2
+# W^-1 (9), then the Jacobian's age and the h of W^-1, as ros2's jstate
 WC_J = 0
 WC_JQ = 7
 WC_WI = 12
@@ -37,37 +36,9 @@ N_WC = 23
 
 
 @jit
-def _f(t, x1, x2, z, p):
-    """The augmented right-hand side ``(x1', x2', z', W', D')``."""
-    v = x2 + p[I_VS]
-    fn, fl = sprung_forces(t, x1, z, p)
-    ff = stress(v, p) * friction_area_k(z, p)
-    zd = depth_rate_at(v, z, fn, p)
-    return x2, (fl - ff) / p[I_M], zd, fl * p[I_VS] + fn * p[I_UDOT], ff * v + fn * zd
-
-
-@jit
 def _jacobian(t, x1, x2, z, p, wc):
-    """Nonzeros of the Jacobian into ``wc``: J10 J11 J12 J20 J21 J22 (J01 = 1), then W/D rows."""
-    v = x2 + p[I_VS]
-    m = p[I_M]
-    area = friction_area_k(z, p)
-    s = stress(v, p)
-    ds = stress_slope(v, p)
-    fn, _ = sprung_forces(t, x1, z, p)
-    j10 = -p[I_KLL] / m
-    j11 = -ds * area / m
-    j12 = (-p[I_KLN] - s * friction_area_slope_k(z, p)) / m
-    j20 = 0.0
-    j21 = 0.0
-    j22 = 0.0
-    if z > 0.0:
-        j21 = -(1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
-    if z > Z_FLOOR:
-        c = (p[I_L] / p[I_ETA]) / (2.0 * math.pi * p[I_R] * z)
-        j20 = -c * p[I_KNL]
-        j22 = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
-    zd = depth_rate_at(v, z, fn, p)
+    """The Jacobian's nonzeros into ``wc``: J01 = 1, J10 J11 J12 J20 J21 J22, then the W/D rows."""
+    j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2 = sprung_jacobian_augmented(t, x1, x2, z, p)
     wc[WC_J + 0] = 1.0
     wc[WC_J + 1] = j10
     wc[WC_J + 2] = j11
@@ -75,14 +46,11 @@ def _jacobian(t, x1, x2, z, p, wc):
     wc[WC_J + 4] = j20
     wc[WC_J + 5] = j21
     wc[WC_J + 6] = j22
-    # quadratures: W' = F_l v_s + F_n u',  D' = F_f x' + F_n z'
-    vs = p[I_VS]
-    ud = p[I_UDOT]
-    wc[WC_JQ + 0] = -p[I_KLL] * vs - p[I_KNL] * ud  # dW'/dx1
-    wc[WC_JQ + 1] = -p[I_KLN] * vs - p[I_KNN] * ud  # dW'/dz
-    wc[WC_JQ + 2] = -p[I_KNL] * zd + fn * j20  # dD'/dx1
-    wc[WC_JQ + 3] = (ds * v + s) * area + fn * j21  # dD'/dx2
-    wc[WC_JQ + 4] = s * v * friction_area_slope_k(z, p) - p[I_KNN] * zd + fn * j22  # dD'/dz
+    wc[WC_JQ + 0] = w0
+    wc[WC_JQ + 1] = w2
+    wc[WC_JQ + 2] = d0
+    wc[WC_JQ + 3] = d1
+    wc[WC_JQ + 4] = d2
 
 
 @jit_inline
@@ -117,17 +85,6 @@ def _invert_w(gh, wc):
 
 
 @jit_inline
-def _time_derivative(t, z, zd, fn, p):
-    """``df/dt`` at fixed state (the piezo moves): ``(0, x2'_t, z'_t, W'_t, D'_t)``."""
-    ud = p[I_UDOT]
-    f1 = p[I_KLN] * ud / p[I_M]
-    f2 = 0.0
-    if z > Z_FLOOR:
-        f2 = (p[I_L] / p[I_ETA]) * p[I_KNN] * ud / (2.0 * math.pi * p[I_R] * z)
-    return f1, f2, p[I_KLN] * ud * p[I_VS] + p[I_KNN] * ud * ud, p[I_KNN] * ud * zd + fn * f2
-
-
-@jit_inline
 def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc):
     """Advance ``y = (x1, x2, z, W, D)`` (in place) from ``t0`` to ``t1``; dense output of
     ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns ``(status, next_h, k_out)``.
@@ -143,7 +100,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
     if t1 <= t0:
         return OK, h, k_out
     t = t0
-    f0, f1_, f2, f3, f4 = _f(t, x1, x2, z, p)
+    f0, f1_, f2, f3, f4 = sprung_f(t, x1, x2, z, p)
     stats[S_RHS] += 1
     h = min(h, hmax, t1 - t0)
     g = ROS2_GAMMA
@@ -173,7 +130,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
             wc[WC_H] = h
         wc[WC_AGE] += 1.0
         fn, _ = sprung_forces(t, x1, z, p)
-        t1_, t2_, t3_, t4_ = _time_derivative(t, z, f2, fn, p)
+        t1_, t2_, t3_, t4_ = sprung_ft(t, z, f2, fn, p)
         w0, w1, w2, w3, w4, w5, w6, w7, w8 = (
             wc[WC_WI], wc[WC_WI + 1], wc[WC_WI + 2], wc[WC_WI + 3], wc[WC_WI + 4],
             wc[WC_WI + 5], wc[WC_WI + 6], wc[WC_WI + 7], wc[WC_WI + 8],
@@ -189,7 +146,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
         k13 = f3 + gh * t3_ + gh * (q0 * k10 + q1 * k12)
         k14 = f4 + gh * t4_ + gh * (q2 * k10 + q3 * k11 + q4 * k12)
         # stage 2
-        e0, e1, e2, e3, e4 = _f(t + h, x1 + h * k10, x2 + h * k11, z + h * k12, p)
+        e0, e1, e2, e3, e4 = sprung_f(t + h, x1 + h * k10, x2 + h * k11, z + h * k12, p)
         stats[S_RHS] += 1
         b0 = e0 - 2.0 * k10
         b1 = e1 - 2.0 * k11 - gh * t1_
@@ -216,7 +173,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
         n3 = qw + h * (1.5 * k13 + 0.5 * k23)
         n4 = qd + h * (1.5 * k14 + 0.5 * k24)
         tn = t1 if last else t + h
-        g0, g1, g2, g3, g4 = _f(tn, n0, n1, n2, p)
+        g0, g1, g2, g3, g4 = sprung_f(tn, n0, n1, n2, p)
         stats[S_RHS] += 1
         if k_out < t_out.size and t_out[k_out] <= tn:
             inv_h = 1.0 / h
@@ -255,4 +212,4 @@ def cache():
     return wc
 
 
-__all__ = ["sprung_ros2", "cache", "J_AGE", "J_H"]
+__all__ = ["sprung_ros2", "cache"]

@@ -14,3 +14,8 @@ from numba import njit
 def kernel(fn):
     """Compile a scalar physics kernel (numba, nopython, cached)."""
     return njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def kernel_inline(fn):
+    """As :func:`kernel`, but inlined into its callers (for the tick loop's hot path)."""
+    return njit(nogil=True, error_model="numpy", inline="always")(fn)

@@ -27,7 +27,7 @@ I_VS = 8  # drive speed (m/s)
 I_FN = 9  # normal force (N)
 I_VC = 10  # crossover speed of the regularised Bingham law (m/s)
 I_LAW = 11  # constitutive law code, see lfa_sim.physics.material
-# the sprung tier (normal load through the leaf springs, see systems.sprung_rhs)
+# the sprung tier (normal load through the leaf springs, see systems.sprung_rates)
 I_KNN = 12  # dF_n / d(dz) (N/m)
 I_KNL = 13  # dF_n / d(dx) (N/m)
 I_KLN = 14  # dF_l / d(dz) (N/m)

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 
-from ._jit import kernel
+from ._jit import kernel, kernel_inline
 from .contact import friction_area_k, friction_area_slope_k
 from .material import speed_for_stress, stress, stress_slope
 from .parameters import (
@@ -261,49 +261,45 @@ def sprung_forces(t, x1, z, p):
     return p[I_KNN] * dz + p[I_KNL] * dx, p[I_KLN] * dz + p[I_KLL] * dx
 
 
-@kernel
-def sprung_rhs(t, y, p, out):
-    x1 = y[0]
-    x2 = y[1]
-    z = y[2]
+@kernel_inline
+def sprung_rates(t, x1, x2, z, p):
+    """``(x1', x2', z', F_n, F_l, F_f)``: the sprung tier's rates and the forces behind them.
+
+    Scalars in and out, so that the tick-loop stepper keeps its state in registers;
+    the array kernels of :mod:`lfa_sim.numerics.kernels` call this too.
+    """
     v = x2 + p[I_VS]
     fn, fl = sprung_forces(t, x1, z, p)
-    out[0] = x2
-    out[1] = (fl - stress(v, p) * friction_area_k(z, p)) / p[I_M]
-    out[2] = depth_rate_at(v, z, fn, p)
+    ff = stress(v, p) * friction_area_k(z, p)
+    return x2, (fl - ff) / p[I_M], depth_rate_at(v, z, fn, p), fn, fl, ff
 
 
-@kernel
-def sprung_jac(t, y, p, out):
-    x1 = y[0]
-    x2 = y[1]
-    z = y[2]
+@kernel_inline
+def sprung_jacobian(t, x1, x2, z, p):
+    """Nonzeros of the sprung tier's Jacobian ``(J10, J11, J12, J20, J21, J22)``; ``J01 = 1``."""
     v = x2 + p[I_VS]
     m = p[I_M]
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = 0.0
-    out[0, 1] = 1.0
-    out[1, 0] = -p[I_KLL] / m
-    out[1, 1] = -stress_slope(v, p) * friction_area_k(z, p) / m
-    out[1, 2] = (-p[I_KLN] - stress(v, p) * friction_area_slope_k(z, p)) / m
+    j10 = -p[I_KLL] / m
+    j11 = -stress_slope(v, p) * friction_area_k(z, p) / m
+    j12 = (-p[I_KLN] - stress(v, p) * friction_area_slope_k(z, p)) / m
+    j20 = 0.0
+    j21 = 0.0
+    j22 = 0.0
     if z > 0.0:
-        out[2, 1] = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
+        j21 = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
     if z > Z_FLOOR:
         fn, _ = sprung_forces(t, x1, z, p)
         c = (p[I_L] / p[I_ETA]) / (2.0 * math.pi * p[I_R] * z)
-        out[2, 0] = -c * p[I_KNL]
-        out[2, 2] = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
+        j20 = -c * p[I_KNL]
+        j22 = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
+    return j10, j11, j12, j20, j21, j22
 
 
-@kernel
-def sprung_time_derivative(t, y, p, out):
-    """``df/dt`` of :func:`sprung_rhs` at fixed state (the piezo moves): ``out`` (3)."""
-    z = y[2]
+@kernel_inline
+def sprung_time_derivative(z, p):
+    """``(d x2'/dt, d z'/dt)`` at fixed state: what the piezo's motion alone changes."""
     udot = p[I_UDOT]
-    out[0] = 0.0
-    out[1] = p[I_KLN] * udot / p[I_M]
+    dz = 0.0
     if z > Z_FLOOR:
-        out[2] = (p[I_L] / p[I_ETA]) * p[I_KNN] * udot / (2.0 * math.pi * p[I_R] * z)
-    else:
-        out[2] = 0.0
+        dz = (p[I_L] / p[I_ETA]) * p[I_KNN] * udot / (2.0 * math.pi * p[I_R] * z)
+    return p[I_KLN] * udot / p[I_M], dz

@@ -153,10 +153,8 @@ def test_load_drop_loses_contact_and_lands_again():
     assert lost.size > 0 and z.min() > -1e-12  # out of contact, held at the surface
     # out of contact nothing resists the spring: the tip swings at sqrt(k_l/m) about the drive
     after = slice(lost[0] + 1, None)
-    omega = math.sqrt(p.k_l / p.m)
     energy = 0.5 * p.k_l * x1[after] ** 2 + 0.5 * p.m * (v[after] - run.drive_speed) ** 2
     assert np.ptp(energy) < 1e-6 * energy.mean()  # in the drive's frame it is a free oscillator
-    assert omega > 0
     assert run.energy_residual < 1e-6
     run.set_normal_force(7.2e-3)  # and lands again
     _, y = run.advance(20000)
