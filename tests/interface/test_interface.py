@@ -302,8 +302,11 @@ def test_sim_namespace_and_describe(server_factory):
             s0 = lfa.status()["time"]
             time.sleep(0.5)
             assert lfa.status()["time"] - s0 > 5.0  # 50x
+            before = lfa.identify()["session"]
             lfa.do("sim.load_scene", scene="table1")
-            assert lfa.identify()["scene"] == "table1"
+            info = lfa.identify()
+            assert info["scene"] == "table1" and info["session"] != before  # seq restarts with it
+            assert lfa.acquire(seconds=0.2)["normal_force"].size == 2000  # the new session streams
             with pytest.raises(LFAError) as err:
                 lfa.do("sim.load_scene", scene="nosuch")
             assert err.value.error_class == "RangeError"
