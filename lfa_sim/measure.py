@@ -6,11 +6,18 @@ stick-slip, over the second half of a record:
 
 1. smooth the lateral force over 10 ms (a moving average) to take out the
    head noise and the loop's kHz chatter;
-2. stick-slip when its peak-to-peak exceeds both 8% of its mean and ten times
-   the noise (the rms of the raw signal about the smoothed one), and the
-   oscillation is sustained: the peak-to-peak of the last quarter is at least
-   70% of that of the third.  (Head noise in the loop makes the load, and so
-   the friction, wander by a few percent at sub-mN loads: 8% clears it.)
+2. take out the straight line fitted to it (the slow drift of the heads and
+   of the load they hold);
+3. stick-slip when the peak-to-peak of what is left exceeds both 8% of the
+   mean force and thirty times the noise (the rms of the raw signal about
+   the smoothed one), and the oscillation is sustained: the peak-to-peak of
+   the last quarter is at least 70% of that of the third.
+
+Head noise in the loop makes the load, and so the friction, wander: at
+sub-mN loads by a few percent, or 8-17 times the noise over a 5 s record
+(measured on the ``fig6`` instrument), while stick-slip away from the
+stability boundary stands 200-900 times above the noise.  The two
+thresholds sit between those.
 """
 
 from __future__ import annotations
@@ -29,6 +36,15 @@ def smooth(x: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([np.full(pad_l, mid[0]), mid, np.full(pad_r, mid[-1])])
 
 
+def detrend(x: np.ndarray) -> np.ndarray:
+    """``x`` less the straight line fitted to it by least squares."""
+    if x.size < 2:
+        return x.copy()
+    t = np.arange(x.size, dtype=float)
+    slope, intercept = np.polyfit(t, x, 1)
+    return x - (slope * t + intercept)
+
+
 def regime(lateral_force: np.ndarray, sample_rate: float, whole: bool = False) -> dict:
     """``{"regime", "period_s", "amplitude_N", "noise_N"}`` of the second half of a record.
 
@@ -38,11 +54,12 @@ def regime(lateral_force: np.ndarray, sample_rate: float, whole: bool = False) -
     n = max(1, int(round(10e-3 * sample_rate)))
     s = smooth(half, n)
     noise = float(np.std(half - s))
+    mean = float(np.mean(np.abs(s))) if s.size else 0.0
+    s = detrend(s)
     q = s.size // 2
     amp3 = float(np.ptp(s[:q])) if q > 1 else 0.0
     amp4 = float(np.ptp(s[q:])) if q > 1 else 0.0
-    mean = float(np.mean(np.abs(s))) if s.size else 0.0
-    big = amp4 > max(0.08 * mean, 10.0 * noise)
+    big = amp4 > max(0.08 * mean, 30.0 * noise)
     sustained = amp4 >= 0.7 * amp3
     slip = bool(big and sustained)
     period = None
@@ -66,4 +83,4 @@ def normal_force_excursion(normal_force: np.ndarray, setpoint: float, whole: boo
     return float(np.max(np.abs(half - setpoint)) / setpoint)
 
 
-__all__ = ["regime", "normal_force_excursion", "smooth"]
+__all__ = ["regime", "normal_force_excursion", "smooth", "detrend"]

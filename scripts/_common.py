@@ -136,17 +136,22 @@ def smooth(x, n):
 def classify(lateral_force, sample_rate) -> tuple[str, float | None]:
     """Steady sliding or stick-slip, from the measured F_l alone.
 
-    Smooth over 10 ms; stick-slip when the peak-to-peak of the last half exceeds 8% of its
-    mean and ten times the noise, and is sustained (the last quarter at least 70% of the third).
+    Over the last half of the record: smooth over 10 ms and take out the fitted straight
+    line (the heads' drift); stick-slip when the peak-to-peak left exceeds 8% of the mean
+    force and thirty times the noise (the rms about the smoothed signal), and is sustained
+    (the last quarter at least 70% of the third).
     """
-    x = np.asarray(lateral_force)
+    x = np.asarray(lateral_force, dtype=float)
     x = x[x.size // 2 :]
     n = max(1, int(round(10e-3 * sample_rate)))
     s = smooth(x, n)
     noise = float(np.std(x - s))
+    mean = float(np.mean(np.abs(s)))
+    t = np.arange(s.size, dtype=float)
+    s = s - np.polyval(np.polyfit(t, s, 1), t)
     q = s.size // 2
     a3, a4 = float(np.ptp(s[:q])), float(np.ptp(s[q:]))
-    slip = a4 > max(0.08 * float(np.mean(np.abs(s))), 10 * noise) and a4 >= 0.7 * a3
+    slip = a4 > max(0.08 * mean, 30 * noise) and a4 >= 0.7 * a3
     period = None
     if slip:
         m = 0.5 * (s.max() + s.min())

@@ -5,11 +5,19 @@ For each drive speed the tip lands at the lowest load and slides. The load is
 then stepped up through the grid. At each point the script waits for the
 transient, records, and classifies from the measured lateral force alone.
 
-The criterion: smooth F_l over 10 ms. The point is stick-slip when, over the
-second half of the record, the peak-to-peak exceeds 8% of the mean force
-and ten times the noise, and the oscillation is sustained (the last quarter
-at least 70% of the third). Head noise in the loop makes the load, and so
-the friction, wander by a few percent at sub-mN loads; 8% clears that.
+The criterion: over the second half of the record, smooth F_l over 10 ms and
+take out the fitted straight line (the heads' drift). The point is
+stick-slip when the peak-to-peak left exceeds 8% of the mean force and thirty
+times the noise, and the oscillation is sustained (the last quarter at least
+70% of the third). Head noise in the loop makes the load, and so the
+friction, wander by a few percent at sub-mN loads (8-17 times the noise);
+stick-slip away from the boundary stands hundreds of times above it.
+
+The instrument's feedback loop has a finite bandwidth (a few Hz with the
+default gains): the normal spring then gives way as the tip sinks, which
+damps the instability. The measured boundary lies above the model's ideal-
+loop one where stick-slip is fast (up to about 2.5x in F_n at 28 um/s on the
+default loop); a faster loop brings them together.
 
 Writes STEM.h5 (NeXus) and STEM.png. Open and closed circles show steady
 sliding and stick-slip. The model's linear-stability boundary (Eq. 26, Table I

@@ -69,6 +69,27 @@ def test_the_loop_bandwidth_orders_the_normal_force_excursion():
     assert e_fast < e_default < e_slow
 
 
+def regime_at(loop: FeedbackLoop, fn: float, seconds: float = 30.0) -> str:
+    eng = Engine(Parameters(), fn, 28e-6, nominal=Instrument(loop=loop), seed=4)
+    d = concatenate(eng.run(seconds))
+    return measure.regime(d["true_lateral_force"], eng.sample_rate)["regime"]
+
+
+def test_a_slow_loop_moves_the_stability_boundary_up():
+    """At 28 um/s Eq. (26) puts the boundary near 1.6 mN. With the default loop (a few Hz) the
+    normal spring gives way as the tip sinks, and 3.3 mN still slides steadily; a loop four
+    times faster, or an ideal one, restores the stick-slip the model predicts."""
+    from lfa_sim.physics.stability import stability_boundary
+
+    assert stability_boundary(Parameters(), 28e-6)[0][0] < 3.3e-3 / 2
+    default = FeedbackLoop()
+    fast = FeedbackLoop(gain=4 * default.gain)
+    assert regime_at(default, 3.3e-3) == "steady"
+    assert regime_at(fast, 3.3e-3) == "stick-slip"
+    assert regime_at(FeedbackLoop(ideal=True), 3.3e-3) == "stick-slip"
+    assert regime_at(default, 5e-3) == "stick-slip"  # the shifted boundary lies below 5 mN
+
+
 def test_ideal_loop_is_the_paper_reduced_system():
     inst = Instrument(loop=FeedbackLoop(ideal=True))
     eng = Engine(Parameters(), 7.2e-3, 28e-6, nominal=inst, seed=1)

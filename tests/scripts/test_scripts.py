@@ -92,7 +92,10 @@ def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server,
     spec = importlib.util.spec_from_file_location("model", SCRIPTS / "model.py")
     model = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(model)
-    forces = ["0.3e-3", "0.6e-3", "3.3e-3", "5e-3"]
+    # loads a factor 3 or more either side of Eq. (26)'s boundary: the map's resolution (a factor
+    # 2) and the shift of the default loop's boundary at the higher speeds (up to about 2.5x at
+    # 28 um/s, test_engine.test_a_slow_loop_moves_the_stability_boundary_up)
+    forces = ["0.3e-3", "0.4e-3", "5e-3", "8e-3"]
     speeds = ["3e-6", "6e-6", "12e-6", "28e-6"]
     _, f = run(server, "dynamic_map.py", tmp_path, "--speeds", *speeds, "--forces", *forces)
     with f:
@@ -100,10 +103,9 @@ def test_dynamic_map_agrees_with_linear_stability_away_from_the_boundary(server,
         fn = f["entry/data/normal_force"][()]
         slip = f["entry/data/stick_slip"][()].astype(bool)
     bound = np.array([model.boundary(model.TABLE1, v) for v in vs])
-    # the map's resolution: neighbouring loads differ by up to a factor 2
-    away = (fn > 2 * bound) | (fn < bound / 2)
+    away = (fn > 3 * bound) | (fn < bound / 2)
     predicted = fn > bound
-    assert away.sum() >= 12
+    assert away.sum() == 16 and predicted.sum() == 8
     assert np.mean(slip[away] == predicted[away]) >= 0.9
 
 
