@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -39,18 +40,52 @@ class Plan:
     stable: bool = True  # steady sliding linearly stable at the operating point
 
 
-@dataclass
 class Trajectory:
-    time: np.ndarray  # (n,) s
-    spring_extension: np.ndarray  # x1 = x - v_s t (m)
-    sliding_speed: np.ndarray  # x_dot (m/s)
-    penetration_depth: np.ndarray  # z (m)
-    lateral_force: np.ndarray  # F_l = -k_l x1 (N)
-    plan: Plan
-    energy_residual: float
-    stats: dict
-    seconds: float
-    warnings: list
+    """One run on its sample grid.
+
+    The integrator writes only the tier's state on the grid; the time axis and
+    the columns (``spring_extension`` x1 = x - v_s t (m), ``sliding_speed``
+    (m/s), ``penetration_depth`` (m), ``lateral_force`` F_l = -k_l x1 (N),
+    ``time`` (s)) are made from it on first access and then kept.
+    """
+
+    def __init__(self, y, tier, k_l, drive_speed, sample_rate, speeds, plan, energy_residual, stats,
+                 seconds, warnings):  # fmt: skip
+        self._y = y
+        self._tier = tier
+        self._k_l = float(k_l)
+        self._vs = float(drive_speed)
+        self._rate = float(sample_rate)
+        self._speeds = speeds  # the quasistatic tier's speeds, already solved for; else None
+        self.plan = plan
+        self.energy_residual = energy_residual
+        self.stats = stats
+        self.seconds = seconds
+        self.warnings = warnings
+
+    @cached_property
+    def time(self) -> np.ndarray:
+        t = np.arange(self._y.shape[0], dtype=float)
+        t /= self._rate  # k / rate exactly, as the integrator's grid
+        return t
+
+    @property
+    def spring_extension(self) -> np.ndarray:
+        return self._y[:, 0]
+
+    @property
+    def penetration_depth(self) -> np.ndarray:
+        return self._y[:, 1] if self._tier == kernels.QUASISTATIC else self._y[:, 2]
+
+    @cached_property
+    def sliding_speed(self) -> np.ndarray:
+        if self._speeds is not None:
+            return self._speeds
+        return self._y[:, 1] + self._vs
+
+    @cached_property
+    def lateral_force(self) -> np.ndarray:
+        return -self._k_l * self._y[:, 0]
 
 
 def _inertia_time(p: Parameters, depth):
@@ -252,6 +287,7 @@ class Run:
         self.e0 = kernels.mechanical_energy(self.tier, self.y, self.k)
         self.seconds = 0.0  # integrator wall time (s)
         self.largest_depth = float(self.y[1] if self.tier == kernels.QUASISTATIC else self.y[2])
+        self.slowest_speed = math.inf  # smallest |x_dot| on the grid so far (m/s); inertial tiers
         self.warnings: list[str] = []
 
     # -- operating point ---------------------------------------------------
@@ -314,14 +350,24 @@ class Run:
         Returns ``(time, y)``: sample times (s) and the tier's state at them,
         ``y[:, :n]``; with ``include_start`` the current sample comes first.
         """
+        first = self.samples if include_start else self.samples + 1
+        y_out = self.advance_states(n_samples, include_start)
+        t_out = np.arange(first, first + y_out.shape[0], dtype=float)
+        t_out /= self.sample_rate  # k / rate exactly, as the integrators' grid
+        return t_out, y_out
+
+    def advance_states(self, n_samples: int, include_start=False) -> np.ndarray:
+        """As :meth:`advance`, the states only."""
         n_samples = int(n_samples)
         if n_samples < 0:
             raise ParameterError("n_samples", n_samples, "a whole number >= 0")
         first = self.samples if include_start else self.samples + 1
         last = self.samples + n_samples
-        t_out = np.arange(first, last + 1, dtype=float)
-        t_out /= self.sample_rate  # k / rate exactly: the last sample is the segment's end
-        y_out = np.empty((t_out.size, self.n))
+        # the grid t_k = (first + k) / rate, computed the same way inside the
+        # integrators: the last sample is exactly the segment's end
+        g0 = float(first)
+        rate = self.sample_rate
+        y_out = np.empty((last - first + 1, self.n))
         t0 = self.samples / self.sample_rate
         t1 = last / self.sample_rate
         k_out = 0
@@ -333,37 +379,37 @@ class Run:
             hmax = t1 - t0
             if self.tier == kernels.QUASISTATIC:
                 status, self.h, k_out, self.mode, _ = dopri.dopri_integrate(
-                    self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol, self.n,
+                    self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
                     self.h, hmax, self.max_steps, self.stats, self.mode,
                 )  # fmt: skip
             elif self.hybrid:
                 status, self.h, self.hq, k_out, self.phase = hybrid.reduced_hybrid(
-                    self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
+                    self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
                     self.max_steps, self.stats, self.phase, hybrid.TAU_SWITCH, self.yq, self.hq,
                 )  # fmt: skip
             elif self.method == "radau":
                 status, self.h, k_out, _ = radau.radau_integrate(
-                    self.tier, self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol,
+                    self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats,
                 )  # fmt: skip
             else:
                 status, self.h, k_out = rodas.rodas_integrate(
-                    self.tier, self.y, t0, t1, t_out, k_out, y_out, self.k, self.rtol, self.atol,
+                    self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats,
                 )  # fmt: skip
-            if status != rodas.OK or k_out != t_out.size:
+            if status != rodas.OK or k_out != y_out.shape[0]:
                 raise SolverError(
                     f"{self.plan.model} integration failed at t = {t0:.6g}..{t1:.6g} s, "
                     f"rtol {self.rtol:g}: {rodas.STATUS_TEXT.get(status, 'incomplete output')}"
                 )
         self.seconds += time.perf_counter() - tick
         self.samples = last
-        z = y_out[:, 1] if self.tier == kernels.QUASISTATIC else y_out[:, 2]
-        if z.size:
-            zmax = float(z.max())
-            if zmax > self.largest_depth:
-                self.largest_depth = zmax
-        return t_out, y_out
+        if y_out.shape[0]:
+            iz = 1 if self.tier == kernels.QUASISTATIC else 2
+            vmin, zmax = kernels.extremes(y_out, iz, self.k[I_VS], self.tier != kernels.QUASISTATIC)
+            self.largest_depth = max(self.largest_depth, zmax)
+            self.slowest_speed = min(self.slowest_speed, vmin)
+        return y_out
 
     def columns(self, y_out):
         """``(x1, x_dot, z)`` from a block of the tier's state (m, m/s, m)."""
@@ -473,28 +519,24 @@ def _simulate_tier(
         duration, max_steps, method,
     )  # fmt: skip
     n_out = int(math.floor(duration * sample_rate + 1e-9))
-    t_out, y_out = run.advance(n_out, include_start=True)
-    x1, v, z = run.columns(y_out)
+    y_out = run.advance_states(n_out, include_start=True)
+    speeds = None
+    if run.tier == kernels.QUASISTATIC:
+        speeds = kernels.quasistatic_speeds(y_out[:, 0], y_out[:, 1], run.k)
+        run.slowest_speed = float(np.min(np.abs(speeds)))
     from .scene import domain_warnings
 
     pl = run.plan
     if pl.law == "arctan":
         # a posteriori: the regularised stress at the slowest speed that occurred
-        v_min = float(np.min(np.abs(v)))
+        v_min = run.slowest_speed
         key = "exact Bingham stick (arctan, v_c)"
         pl.dropped[key] = min(1.0, (4 / math.pi**2) * p.crossover_speed / max(v_min, 1e-300))
     return Trajectory(
-        time=t_out,
-        spring_extension=x1,
-        sliding_speed=v,
-        penetration_depth=z,
-        lateral_force=-p.k_l * x1,
-        plan=run.plan,
-        energy_residual=run.energy_residual,
-        stats=run.stats_dict(),
-        seconds=run.seconds,
-        warnings=domain_warnings(p, run.largest_depth, what="largest penetration depth"),
-    )
+        y_out, run.tier, p.k_l, drive_speed, sample_rate, speeds, run.plan, run.energy_residual,
+        run.stats_dict(), run.seconds,
+        domain_warnings(p, run.largest_depth, what="largest penetration depth"),
+    )  # fmt: skip
 
 
 def analyse(tr: Trajectory) -> dict:

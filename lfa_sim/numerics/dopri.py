@@ -90,7 +90,7 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
 
 @jit
 def dopri_integrate(
-    y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode, tau_switch=0.0
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode, tau_switch=0.0
 ):
     """Advance the augmented quasistatic state from ``t0`` to ``t1``.
 
@@ -109,8 +109,8 @@ def dopri_integrate(
     m_out = min(y_out.shape[1], n)
     C = np.empty((4, n))
     t = t0
-    while k_out < t_out.size and t_out[k_out] <= t0:
-        if t_out[k_out] == t0:
+    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
+        if ((g0 + k_out) / srate) == t0:
             for i in range(m_out):
                 y_out[k_out, i] = y[i]
         k_out += 1
@@ -173,7 +173,7 @@ def dopri_integrate(
         else:
             h_used = h
         tn = t1 if last else t + h_used
-        if k_out < t_out.size and t_out[k_out] <= tn:
+        if k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= tn:
             # the quartic continuous extension, coefficients once per step (Horner)
             for i in range(m_out):
                 for j in range(4):
@@ -182,8 +182,11 @@ def dopri_integrate(
                         acc += K[st, i] * DOPRI_P[st, j]
                     C[j, i] = h_used * acc
             inv_h = 1.0 / h_used
-            while k_out < t_out.size and t_out[k_out] <= tn:
-                th = (t_out[k_out] - t) * inv_h
+            while k_out < y_out.shape[0]:
+                tk = (g0 + k_out) / srate
+                if tk > tn:
+                    break
+                th = (tk - t) * inv_h
                 for i in range(m_out):
                     y_out[k_out, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
                 k_out += 1

@@ -43,7 +43,7 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 @jit
 def reduced_hybrid(
-    y, t0, t1, t_out, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch, yq, hq
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch, yq, hq
 ):
     """Advance the augmented reduced state ``y = (x1, x2, z, W, D)`` from ``t0`` to ``t1``.
 
@@ -60,7 +60,7 @@ def reduced_hybrid(
     while True:
         if phase == INERTIAL:
             status, h, k_out, t = radau_integrate(
-                REDUCED, y, t, t1, t_out, k_out, y_out, p, rtol, atol, 3, h, hmax, max_steps, stats,
+                REDUCED, y, t, t1, g0, srate, k_out, y_out, p, rtol, atol, 3, h, hmax, max_steps, stats,
                 tau_switch,
             )  # fmt: skip
             if status != SWITCHED:
@@ -75,7 +75,7 @@ def reduced_hybrid(
         else:
             k0 = k_out
             status, hq, k_out, _, t = dopri_integrate(
-                yq, t, t1, t_out, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, hq, hmax, max_steps, stats,
+                yq, t, t1, g0, srate, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, hq, hmax, max_steps, stats,
                 MODE_AUTO, tau_switch,
             )  # fmt: skip
             vg = -1.0

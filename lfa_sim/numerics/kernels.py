@@ -37,11 +37,11 @@ from ..physics.systems import (
     depth_rate,
     depth_rate_at,
     full_jac,
-    full_rhs,
+    full_rates,
     quasistatic_jac,
     quasistatic_speed,
     reduced_jac,
-    reduced_rhs,
+    reduced_rates,
     sprung_forces,
     sprung_jacobian,
     sprung_rates,
@@ -115,19 +115,28 @@ def quasistatic_speeds(x1, z, p):
 
 
 @jit
+def extremes(y_out, iz, vs, has_speed):
+    """``(min |x_dot|, max z)`` over a block of states on the grid; x_dot = y[:, 1] + vs."""
+    vmin = np.inf
+    zmax = -np.inf
+    for k in range(y_out.shape[0]):
+        if has_speed:
+            a = abs(y_out[k, 1] + vs)
+            if a < vmin:
+                vmin = a
+        if y_out[k, iz] > zmax:
+            zmax = y_out[k, iz]
+    return vmin, zmax
+
+
+@jit
 def rhs(tier, mode, t, y, p, out):
     """Right-hand side of the augmented system (state + W + D)."""
     vs = p[I_VS]
     if tier == FULL:
-        full_rhs(t, y, p, out)
-        v = y[1] + vs
-        out[4] = -p[I_KL] * y[0] * vs
-        out[5] = stress(v, p) * friction_area_k(y[2], p) * v
+        out[0], out[1], out[2], out[3], out[4], out[5] = full_rates(y[0], y[1], y[2], y[3], p)
     elif tier == REDUCED:
-        reduced_rhs(t, y, p, out)
-        v = y[1] + vs
-        out[3] = -p[I_KL] * y[0] * vs
-        out[4] = stress(v, p) * friction_area_k(y[2], p) * v
+        out[0], out[1], out[2], out[3], out[4] = reduced_rates(y[0], y[1], y[2], p)
     elif tier == SPRUNG:
         out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
     else:

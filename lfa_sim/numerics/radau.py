@@ -5,12 +5,15 @@ slip phase of a stick-slip cycle, where the depth falls to a few nm and the
 speed rises a hundredfold within milliseconds, it keeps its order where the
 Rosenbrock method loses it, and so needs far fewer steps at tight tolerances.
 
-The stage equations are solved by simplified Newton iterations on the full
-``3n x 3n`` system ``(I - h A (x) J) dZ = -Z + h (A (x) I) F(Z)``; with
-``n <= 4`` that is a 12 x 12 LU at most, cheaper to write and to trust than
-the transformed complex form.  The Jacobian is analytic and fresh every
-step.  The energy quadratures (components ``>= n_ctrl``) do not feed back, so
-their stage increments follow explicitly from the converged stages.
+The stage equations are solved by simplified Newton iterations in the
+transformed form of Hairer & Wanner: with ``A^{-1} = T L T^{-1}`` the
+``3n x 3n`` system splits into one real ``n x n`` system,
+``(mu/h I - J)``, and one complex one, ``((alpha + i beta)/h I - J)``, so a
+step factors a 3 x 3 real and a 3 x 3 complex matrix instead of a 9 x 9 one.
+The iterates are those of the untransformed system (the same linear algebra,
+reordered).  The Jacobian is analytic and fresh every step.  The energy
+quadratures (components ``>= n_ctrl``) do not feed back, so their stage
+increments follow explicitly from the converged stages.
 
 Error estimate and step control follow Hairer & Wanner (RADAU5): the
 embedded estimate ``(mu/h I - J)^{-1} (f0 + sum_i E_i Z_i / h)``, refined
@@ -44,7 +47,7 @@ from .rodas import (
     lu_factor,
     lu_solve,
 )
-from .tableaus import RADAU_A, RADAU_C, RADAU_E, RADAU_MU, RADAU_P
+from .tableaus import RADAU_A, RADAU_ALPHA, RADAU_BETA, RADAU_C, RADAU_E, RADAU_MU, RADAU_P, RADAU_T, RADAU_TI
 
 NEWTON_MAXITER = 10
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -63,7 +66,7 @@ def _norm(v, scale, n):
 
 @jit
 def radau_integrate(
-    tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, tau_switch=0.0
+    tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, tau_switch=0.0
 ):
     """Advance ``y`` (augmented state, in place) from ``t0`` to ``t1``; as ``rodas_integrate``.
 
@@ -82,8 +85,12 @@ def radau_integrate(
     F = np.empty((3, n))
     Q = np.zeros((3, n))  # collocation polynomial of the last accepted step
     J = np.empty((n, n))
-    M = np.empty((N, N))
-    piv = np.empty(N, dtype=np.int64)
+    W = np.empty((3, nc))  # the stage increments, transformed: W = T^{-1} Z
+    TF = np.empty((3, nc))
+    dW = np.empty((3, nc))
+    Mc = np.empty((nc, nc), dtype=np.complex128)
+    pivc = np.empty(nc, dtype=np.int64)
+    bc = np.empty(nc, dtype=np.complex128)
     Me = np.empty((nc, nc))
     pive = np.empty(nc, dtype=np.int64)
     G = np.empty(N)
@@ -93,8 +100,8 @@ def radau_integrate(
     scale = np.empty(nc)
     ynew = np.empty(n)
     t = t0
-    while k_out < t_out.size and t_out[k_out] <= t0:
-        if t_out[k_out] == t0:
+    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
+        if ((g0 + k_out) / srate) == t0:
             for i in range(m_out):
                 y_out[k_out, i] = y[i]
         k_out += 1
@@ -122,23 +129,18 @@ def radau_integrate(
             last = True
         jac(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
-        # Newton matrix I - h A (x) J  (physical block only)
-        for bi in range(3):
-            for bj in range(3):
-                a = h * RADAU_A[bi, bj]
-                for r in range(nc):
-                    for c in range(nc):
-                        M[bi * nc + r, bj * nc + c] = -a * J[r, c]
-            for r in range(nc):
-                M[bi * nc + r, bi * nc + r] += 1.0
-        if not lu_factor(M, piv):
-            return SINGULAR, h, k_out, t
+        # the two Newton matrices (physical block only): mu/h I - J and (alpha + i beta)/h I - J
         g = RADAU_MU / h
+        gc = complex(RADAU_ALPHA / h, RADAU_BETA / h)
         for r in range(nc):
             for c in range(nc):
                 Me[r, c] = -J[r, c]
+                Mc[r, c] = -J[r, c]
             Me[r, r] += g
+            Mc[r, r] += gc
         if not lu_factor(Me, pive):
+            return SINGULAR, h, k_out, t
+        if not lu_factor(Mc, pivc):
             return SINGULAR, h, k_out, t
         for r in range(nc):
             scale[r] = atol[r] + abs(y[r]) * rtol
@@ -151,10 +153,14 @@ def radau_integrate(
             else:
                 for r in range(n):
                     Z[i, r] = 0.0
+        for i in range(3):
+            for r in range(nc):
+                W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
         converged = False
         rate = -1.0
         dn_old = -1.0
         n_iter = 0
+        inv_h = 1.0 / h
         for it in range(NEWTON_MAXITER):
             n_iter = it + 1
             finite = True
@@ -169,17 +175,27 @@ def radau_integrate(
             stats[S_RHS] += 3
             if not finite:
                 break
+            # (L/h (x) I - I (x) J) dW = -(L/h (x) I) W + (T^{-1} (x) I) F
             for i in range(3):
                 for r in range(nc):
-                    acc = -Z[i, r]
-                    for j in range(3):
-                        acc += h * RADAU_A[i, j] * F[j, r]
-                    G[i * nc + r] = acc
-            lu_solve(M, piv, G)
+                    TF[i, r] = RADAU_TI[i, 0] * F[0, r] + RADAU_TI[i, 1] * F[1, r] + RADAU_TI[i, 2] * F[2, r]
+            for r in range(nc):
+                dW[0, r] = TF[0, r] - g * W[0, r]
+                bc[r] = complex(
+                    TF[1, r] - (RADAU_ALPHA * W[1, r] - RADAU_BETA * W[2, r]) * inv_h,
+                    TF[2, r] - (RADAU_BETA * W[1, r] + RADAU_ALPHA * W[2, r]) * inv_h,
+                )
+            lu_solve(Me, pive, dW[0])
+            lu_solve(Mc, pivc, bc)
+            for r in range(nc):
+                dW[1, r] = bc[r].real
+                dW[2, r] = bc[r].imag
             s = 0.0
             for i in range(3):
                 for r in range(nc):
-                    e = G[i * nc + r] / scale[r]
+                    dz = RADAU_T[i, 0] * dW[0, r] + RADAU_T[i, 1] * dW[1, r] + RADAU_T[i, 2] * dW[2, r]
+                    G[i * nc + r] = dz
+                    e = dz / scale[r]
                     s += e * e
             dn = math.sqrt(s / N)
             if not math.isfinite(dn):
@@ -193,6 +209,7 @@ def radau_integrate(
             for i in range(3):
                 for r in range(nc):
                     Z[i, r] += G[i * nc + r]
+                    W[i, r] += dW[i, r]
             if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
                 converged = True
                 break
@@ -254,8 +271,11 @@ def radau_integrate(
                 Q[k, r] = acc
         tn = t1 if last else t + h
         inv_h = 1.0 / h
-        while k_out < t_out.size and t_out[k_out] <= tn:
-            th = (t_out[k_out] - t) * inv_h
+        while k_out < y_out.shape[0]:
+            tk = (g0 + k_out) / srate
+            if tk > tn:
+                break
+            th = (tk - t) * inv_h
             for r in range(m_out):
                 y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
             k_out += 1
@@ -275,8 +295,8 @@ def radau_integrate(
             if h_old > 0.0 and err_old > 0.0 and not rejected:
                 pred = h / h_old * (err_old / en) ** 0.25
                 factor = min(factor, safety * pred * en**-0.25) if pred < 1.0 else factor
-        if newton_failed:
-            factor = min(factor, 1.0)
+        if newton_failed or rejected:
+            factor = min(factor, 1.0)  # no growth right after a rejection (as RADAU5)
             newton_failed = False
         factor = max(factor, 0.2)
         h_old = h

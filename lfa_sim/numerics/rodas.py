@@ -115,12 +115,16 @@ def error_norm(err, y0, y1, rtol, atol, n_ctrl):
 
 
 @jit
-def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats):
+def rodas_integrate(
+    tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats
+):
     """Advance ``y`` (augmented state, modified in place) from ``t0`` to ``t1``.
 
-    Output times ``t_out[k]`` with ``k >= k_out`` and ``t_out[k] <= t1`` are
-    filled into ``y_out[k]``, its first ``y_out.shape[1]`` components (the
-    caller may leave out the quadratures).  Only the first ``n_ctrl`` components enter the
+    The output grid is ``t_k = (g0 + k) / srate`` for ``k < y_out.shape[0]``
+    (``g0`` a whole number as a float, so that ``t_k`` is exactly the sample
+    time); the ``t_k <= t1`` with ``k >= k_out`` are filled into ``y_out[k]``,
+    its first ``y_out.shape[1]`` components (the caller may leave out the
+    quadratures).  Only the first ``n_ctrl`` components enter the
     error control (the quadratures follow).  Returns
     ``(status, next_h, next_k_out)``.
     """
@@ -140,8 +144,8 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
     c2 = np.empty(m_out)
     c3 = np.empty(m_out)
     t = t0
-    while k_out < t_out.size and t_out[k_out] <= t0:
-        if t_out[k_out] == t0:
+    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
+        if ((g0 + k_out) / srate) == t0:
             for i in range(m_out):
                 y_out[k_out, i] = y[i]
         k_out += 1
@@ -217,7 +221,7 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
         rhs(tier, 2, t + h, ynew, p, f1)
         stats[S_RHS] += 1
         tn = t1 if last else t + h
-        if k_out < t_out.size and t_out[k_out] <= tn:
+        if k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= tn:
             # cubic Hermite in Horner form, coefficients once per step
             for i in range(m_out):
                 d = ynew[i] - y[i]
@@ -225,8 +229,11 @@ def rodas_integrate(tier, y, t0, t1, t_out, k_out, y_out, p, rtol, atol, n_ctrl,
                 c2[i] = 3.0 * d - 2.0 * h * f0[i] - h * f1[i]
                 c3[i] = -2.0 * d + h * f0[i] + h * f1[i]
             inv_h = 1.0 / h
-            while k_out < t_out.size and t_out[k_out] <= tn:
-                th = (t_out[k_out] - t) * inv_h
+            while k_out < y_out.shape[0]:
+                tk = (g0 + k_out) / srate
+                if tk > tn:
+                    break
+                th = (tk - t) * inv_h
                 for i in range(m_out):
                     y_out[k_out, i] = y[i] + th * (c1[i] + th * (c2[i] + th * c3[i]))
                 k_out += 1

@@ -88,6 +88,25 @@ def _radau_iia():
 
 RADAU_A, RADAU_C, RADAU_P, RADAU_E, RADAU_MU = _radau_iia()
 
+
+def _radau_transform(A):
+    """``T``, ``T^{-1}``, ``alpha``, ``beta`` with ``A^{-1} = T L T^{-1}``.
+
+    ``L = [[mu, 0, 0], [0, alpha, -beta], [0, beta, alpha]]``: the real
+    eigenvalue ``mu`` of ``A^{-1}`` and its complex pair ``alpha -+ i beta``
+    (Hairer & Wanner IV.8).  The columns of ``T`` are the real eigenvector
+    and the real and imaginary parts of the eigenvector of ``alpha - i beta``.
+    """
+    w, V = np.linalg.eig(np.linalg.inv(A))
+    ir = int(np.argmin(np.abs(w.imag)))
+    ic = int(np.argmin(w.imag))
+    v = V[:, ic]
+    T = np.column_stack([V[:, ir].real, v.real, v.imag])
+    return T, np.linalg.inv(T), float(w[ic].real), float(-w[ic].imag)
+
+
+RADAU_T, RADAU_TI, RADAU_ALPHA, RADAU_BETA = _radau_transform(RADAU_A)
+
 #: ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999): a two-stage, L-stable Rosenbrock
 #: W-method of order 2 with an embedded first-order solution.
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)

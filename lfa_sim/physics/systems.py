@@ -83,23 +83,27 @@ def sign(v):
 # (a) full system, Eq. (25)
 # ----------------------------------------------------------------------------
 @kernel
-def full_rhs(t, y, p, out):
-    x1 = y[0]
-    x2 = y[1]
-    z = y[2]
-    zd = y[3]
+def full_rates(x1, x2, z, zd, p):
+    """Eq. (25) and the power balance: ``(x1', x2', z', zd', drive power, dissipation)``.
+
+    Drive power ``-k_l x1 v_s`` and the power ``sigma_x (A_rx + c A_rz) x_dot``
+    dissipated in ploughing (W), from one evaluation of the laws.
+    """
     v = x2 + p[I_VS]
     m = p[I_M]
     area = friction_area_k(z, p)
-    out[0] = x2
-    out[1] = (-p[I_KL] * x1 - stress(v, p) * area) / m
-    out[2] = zd
+    s = stress(v, p)
     fz = 0.0
     if z > 0.0:
         R2 = 2.0 * math.pi * p[I_R]
         visc = p[I_ETA] / p[I_L]
         fz = R2 * ((p[I_SIGMA0] + visc * zd) * z + visc * abs(v) * (z - p[I_Z0]))
-    out[3] = (p[I_FN] - fz) / m
+    return x2, (-p[I_KL] * x1 - s * area) / m, zd, (p[I_FN] - fz) / m, -p[I_KL] * x1 * p[I_VS], s * area * v
+
+
+@kernel
+def full_rhs(t, y, p, out):
+    out[0], out[1], out[2], out[3], _, _ = full_rates(y[0], y[1], y[2], y[3], p)
 
 
 @kernel
@@ -155,14 +159,22 @@ def landing_drive(v, p):
 
 
 @kernel
-def reduced_rhs(t, y, p, out):
-    x1 = y[0]
-    x2 = y[1]
-    z = y[2]
+def reduced_rates(x1, x2, z, p):
+    """Eq. (26) and the power balance: ``(x1', x2', z', drive power, dissipation)``."""
     v = x2 + p[I_VS]
-    out[0] = x2
-    out[1] = (-p[I_KL] * x1 - stress(v, p) * friction_area_k(z, p)) / p[I_M]
-    out[2] = depth_rate(v, z, p)
+    ploughing = stress(v, p) * friction_area_k(z, p)
+    return (
+        x2,
+        (-p[I_KL] * x1 - ploughing) / p[I_M],
+        depth_rate(v, z, p),
+        -p[I_KL] * x1 * p[I_VS],
+        ploughing * v,
+    )
+
+
+@kernel
+def reduced_rhs(t, y, p, out):
+    out[0], out[1], out[2], _, _ = reduced_rates(y[0], y[1], y[2], p)
 
 
 @kernel

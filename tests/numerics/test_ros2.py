@@ -53,12 +53,11 @@ def test_ros2_agrees_with_radau_on_the_sprung_tier_and_converges():
     k, y0, _ = sprung_setup()
     T = 2.0
     ref = y0.copy()
-    t_out = np.linspace(0, T, 11)
-    yo_ref = np.empty((11, 3))
+    yo_ref = np.empty((11, 3))  # on the grid k / 5 Hz
     st = np.zeros(4, np.int64)
     atol = np.array([1e-6, 28e-6, 4.5e-7]) * 1e-11
     status, _, _, _ = radau.radau_integrate(
-        SPRUNG, ref, 0.0, T, t_out, 0, yo_ref, k, 1e-11, atol, 3, 1e-7, T, 10**8, st
+        SPRUNG, ref, 0.0, T, 0.0, 5.0, 0, yo_ref, k, 1e-11, atol, 3, 1e-7, T, 10**8, st
     )
     assert status == 0
     errs = []
