@@ -126,9 +126,12 @@ def run(quick=False, progress=print):
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="quasistatic")
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="full")
     compile_s = time.perf_counter() - t0
-    lfa_tols = [1e-3, 1e-5, 1e-7, 1e-9] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
-    sp_tols = [1e-3, 1e-5, 1e-7] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9]
-    reps = 3
+    # half decades: the speed-up at an error is that of the fastest run of each side within it,
+    # so both curves are sampled on the same fine grid
+    half = [a * 10.0**-e for e in range(3, 12) for a in (1.0, 0.3)]
+    lfa_tols = [1e-3, 1e-5, 1e-7, 1e-9] if quick else [t for t in half if t >= 1e-11]
+    sp_tols = [1e-3, 1e-5, 1e-7] if quick else [t for t in half if t >= 1e-9]
+    reps = 7  # lfa-sim runs take milliseconds: the median of 7
     rows = []
     summary = {}
     for name, p, fn, vs, dur, start in scenes(quick):
@@ -160,11 +163,16 @@ def run(quick=False, progress=print):
         for method in ("Radau", "BDF", "LSODA"):
             for tol in sp_tols:
                 kw = {"jac": jac} if method in ("Radau", "BDF") else {}
-                t = time.perf_counter()
-                sol = solve_ivp(
-                    f, (0, dur), y0[:3], method=method, rtol=tol, atol=sc * tol, t_eval=t_out, **kw
-                )
-                sec = time.perf_counter() - t
+                times = []
+                while len(times) < 3:  # the median of 3 runs, or the one run if it takes over 1 s
+                    t = time.perf_counter()
+                    sol = solve_ivp(
+                        f, (0, dur), y0[:3], method=method, rtol=tol, atol=sc * tol, t_eval=t_out, **kw
+                    )
+                    times.append(time.perf_counter() - t)
+                    if times[0] > 1.0:
+                        break
+                sec = float(np.median(times))
                 if sol.status != 0 or sol.y.shape[1] != t_out.size:
                     progress(f"  scipy {method} rtol {tol:g}: failed ({sol.message})")
                     continue
@@ -209,6 +217,7 @@ def run(quick=False, progress=print):
         "compile_seconds": compile_s,
         "quick": quick,
         "repeats_lfa_sim": reps,
+        "repeats_scipy": "3, or 1 when a run takes over 1 s",
     }
 
 

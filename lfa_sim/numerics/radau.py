@@ -65,6 +65,37 @@ def _norm(v, scale, n):
 
 
 @jit
+def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out):
+    """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``."""
+    inv_h = 1.0 / h
+    n_rows = y_out.shape[0]
+    if m_out == 3:  # the reduced tier: written out, three times faster than the loop
+        y0, y1, y2 = y[0], y[1], y[2]
+        a0, a1, a2 = Q[0, 0], Q[0, 1], Q[0, 2]
+        b0, b1, b2 = Q[1, 0], Q[1, 1], Q[1, 2]
+        c0, c1, c2 = Q[2, 0], Q[2, 1], Q[2, 2]
+        while k_out < n_rows:
+            tk = (g0 + k_out) / srate
+            if tk > tn:
+                break
+            th = (tk - t) * inv_h
+            y_out[k_out, 0] = y0 + th * (a0 + th * (b0 + th * c0))
+            y_out[k_out, 1] = y1 + th * (a1 + th * (b1 + th * c1))
+            y_out[k_out, 2] = y2 + th * (a2 + th * (b2 + th * c2))
+            k_out += 1
+        return k_out
+    while k_out < n_rows:
+        tk = (g0 + k_out) / srate
+        if tk > tn:
+            break
+        th = (tk - t) * inv_h
+        for r in range(m_out):
+            y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
+        k_out += 1
+    return k_out
+
+
+@jit
 def radau_integrate(
     tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, tau_switch=0.0
 ):
@@ -117,6 +148,7 @@ def radau_integrate(
     err_old = -1.0
     rejected = False
     newton_failed = False  # then the next accepted step does not grow
+    faccon = 1.0  # theta / (1 - theta) of the last Newton iteration, carried across steps
     steps = 0
     while t < t1:
         if steps >= max_steps:
@@ -157,8 +189,10 @@ def radau_integrate(
             for r in range(nc):
                 W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
         converged = False
-        rate = -1.0
         dn_old = -1.0
+        thq_old = 1.0
+        hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
+        faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
         n_iter = 0
         inv_h = 1.0 / h
         for it in range(NEWTON_MAXITER):
@@ -200,17 +234,25 @@ def radau_integrate(
             dn = math.sqrt(s / N)
             if not math.isfinite(dn):
                 break
-            if dn_old > 0.0:
-                rate = dn / dn_old
-            if rate >= 0.0 and (
-                rate >= 1.0 or rate ** (NEWTON_MAXITER - it) / (1.0 - rate) * dn > newton_tol
-            ):
-                break  # diverging, or too slow to converge in the iterations left
+            if it >= 1:
+                # the contraction rate (geometric mean of the last two), as RADAU5
+                thq = dn / dn_old
+                theta = thq if it == 1 else math.sqrt(thq * thq_old)
+                thq_old = thq
+                if theta >= 0.99:
+                    break  # diverging
+                faccon = theta / (1.0 - theta)
+                dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
+                if dyth >= 1.0:
+                    # too slow to converge in the iterations left: shrink by what it lacks
+                    qnewt = max(1e-4, min(20.0, dyth))
+                    hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))
+                    break
             for i in range(3):
                 for r in range(nc):
                     Z[i, r] += G[i * nc + r]
                     W[i, r] += dW[i, r]
-            if dn == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dn < newton_tol):
+            if faccon * dn <= newton_tol:
                 converged = True
                 break
             dn_old = dn
@@ -218,8 +260,7 @@ def radau_integrate(
         stats[S_STEPS] += 1
         if not converged:
             stats[S_REJECTED] += 1
-            h *= 0.5
-            have_q = False
+            h *= hfail  # the last accepted polynomial still gives the starting guess
             rejected = True
             newton_failed = True
             continue
@@ -259,7 +300,6 @@ def radau_integrate(
         if en > 1.0:
             stats[S_REJECTED] += 1
             h *= max(0.2, safety * en**-0.25)
-            have_q = False
             rejected = True
             continue
         # accepted: collocation polynomial, output, advance
@@ -270,15 +310,7 @@ def radau_integrate(
                     acc += RADAU_P[k, i] * Z[i, r]
                 Q[k, r] = acc
         tn = t1 if last else t + h
-        inv_h = 1.0 / h
-        while k_out < y_out.shape[0]:
-            tk = (g0 + k_out) / srate
-            if tk > tn:
-                break
-            th = (tk - t) * inv_h
-            for r in range(m_out):
-                y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
-            k_out += 1
+        k_out = _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out)
         for r in range(n):
             if not math.isfinite(ynew[r]):
                 return NOT_FINITE, h, k_out, t

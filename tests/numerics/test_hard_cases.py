@@ -122,11 +122,16 @@ def test_smallest_load_near_z0():
     fn, vs = 400e-9, 28e-6
     z_ss = float(steady.steady_depth(p, fn, vs))
     assert z_ss < 10 * p.z0  # the case is what it claims to be
-    runs = {rtol: simulate(p, fn, vs, 2.0, model="reduced", rtol=rtol) for rtol in (1e-6, 1e-9)}
+    runs = {rtol: simulate(p, fn, vs, 2.0, model="reduced", rtol=rtol) for rtol in (1e-6, 1e-7, 1e-9)}
     for tr in runs.values():
         assert_sane(tr, p)
         assert tr.penetration_depth.min() > 0.5 * p.z0
-    assert rel_diff(runs[1e-6].penetration_depth, runs[1e-9].penetration_depth) < 1e-4
+    # the depth moves by a pm only: judge it against its values, as the tolerance does
+    err = {
+        rtol: np.max(np.abs(runs[rtol].penetration_depth / runs[1e-9].penetration_depth - 1))
+        for rtol in (1e-6, 1e-7)
+    }
+    assert err[1e-6] < 1e-6 and err[1e-7] < err[1e-6] / 5
     # the massless tier agrees to 1e-3 of the values (the depth barely moves: its
     # range is a pm, so compare against the values, not the range)
     qs = simulate(p, fn, vs, 2.0, model="quasistatic", rtol=1e-9)
