@@ -371,9 +371,14 @@ class Run:
         t0 = self.samples / self.sample_rate
         t1 = last / self.sample_rate
         k_out = 0
+        # (min |x_dot|, max z) over the block: the Radau paths keep it while writing
+        ext = np.array([math.inf, -math.inf])
+        scanned = False
         if include_start:
             y_out[0] = self.y[: self.n]
             k_out = 1
+            if self.tier != kernels.QUASISTATIC:
+                ext[0], ext[1] = abs(self.y[1] + self.k[I_VS]), self.y[2]
         tick = time.perf_counter()
         if t1 > t0:
             hmax = t1 - t0
@@ -385,13 +390,15 @@ class Run:
             elif self.hybrid:
                 status, self.h, self.hq, k_out, self.phase = hybrid.reduced_hybrid(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
-                    self.max_steps, self.stats, self.phase, hybrid.TAU_SWITCH, self.yq, self.hq,
+                    self.max_steps, self.stats, self.phase, hybrid.TAU_SWITCH, self.yq, self.hq, ext,
                 )  # fmt: skip
+                scanned = True
             elif self.method == "radau":
                 status, self.h, k_out, _ = radau.radau_integrate(
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
-                    self.n, self.h, hmax, self.max_steps, self.stats,
+                    self.n, self.h, hmax, self.max_steps, self.stats, ext,
                 )  # fmt: skip
+                scanned = True
             else:
                 status, self.h, k_out = rodas.rodas_integrate(
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
@@ -405,10 +412,11 @@ class Run:
         self.seconds += time.perf_counter() - tick
         self.samples = last
         if y_out.shape[0]:
-            iz = 1 if self.tier == kernels.QUASISTATIC else 2
-            vmin, zmax = kernels.extremes(y_out, iz, self.k[I_VS], self.tier != kernels.QUASISTATIC)
-            self.largest_depth = max(self.largest_depth, zmax)
-            self.slowest_speed = min(self.slowest_speed, vmin)
+            if not scanned:
+                iz = 1 if self.tier == kernels.QUASISTATIC else 2
+                ext[0], ext[1] = kernels.extremes(y_out, iz, self.k[I_VS], self.tier != kernels.QUASISTATIC)
+            self.largest_depth = max(self.largest_depth, float(ext[1]))
+            self.slowest_speed = min(self.slowest_speed, float(ext[0]))
         return y_out
 
     def columns(self, y_out):

@@ -43,13 +43,32 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 @jit
 def reduced_hybrid(
-    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch, yq, hq
+    y,
+    t0,
+    t1,
+    g0,
+    srate,
+    k_out,
+    y_out,
+    p,
+    rtol,
+    atol,
+    h,
+    hmax,
+    max_steps,
+    stats,
+    phase,
+    tau_switch,
+    yq,
+    hq,
+    ext,
 ):
     """Advance the augmented reduced state ``y = (x1, x2, z, W, D)`` from ``t0`` to ``t1``.
 
     ``yq`` (4) holds the manifold state ``(x1, z, W, D)`` across calls while
     ``phase == MANIFOLD``; ``h``/``hq`` are the step sizes of the two phases.
-    Returns ``(status, h, hq, k_out, phase)``; ``y_out`` gets ``(x1, x2, z)``.
+    Returns ``(status, h, hq, k_out, phase)``; ``y_out`` gets ``(x1, x2, z)`` and
+    ``ext`` keeps ``(min |x_dot|, max z)`` over them.
     """
     vs = p[I_VS]
     m = p[I_M]
@@ -61,7 +80,7 @@ def reduced_hybrid(
         if phase == INERTIAL:
             status, h, k_out, t = radau_integrate(
                 REDUCED, y, t, t1, g0, srate, k_out, y_out, p, rtol, atol, 3, h, hmax, max_steps, stats,
-                tau_switch,
+                ext, tau_switch,
             )  # fmt: skip
             if status != SWITCHED:
                 return status, h, hq, k_out, phase
@@ -82,6 +101,8 @@ def reduced_hybrid(
             for k in range(k0, k_out):
                 vg = quasistatic_speed(y_out[k, 0], y_out[k, 2], p, vg)
                 y_out[k, 1] = vg - vs
+                ext[0] = min(ext[0], abs(vg))
+                ext[1] = max(ext[1], y_out[k, 2])
             vm = quasistatic_speed(yq[0], yq[1], p)
             y[0] = yq[0]
             y[1] = vm - vs

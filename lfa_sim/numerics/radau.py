@@ -65,11 +65,17 @@ def _norm(v, scale, n):
 
 
 @jit
-def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out):
-    """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``."""
+def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
+    """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``.
+
+    On the way it keeps ``ext = (min |x2 + vs|, max z)`` over the samples written (columns 1
+    and 2): the slowest speed and the largest depth, without a second pass over the output.
+    """
     inv_h = 1.0 / h
     n_rows = y_out.shape[0]
-    if m_out == 3:  # the reduced tier: written out, three times faster than the loop
+    vmin = ext[0]
+    zmax = ext[1]
+    if m_out == 3:  # the reduced tier, written out
         y0, y1, y2 = y[0], y[1], y[2]
         a0, a1, a2 = Q[0, 0], Q[0, 1], Q[0, 2]
         b0, b1, b2 = Q[1, 0], Q[1, 1], Q[1, 2]
@@ -79,31 +85,57 @@ def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out):
             if tk > tn:
                 break
             th = (tk - t) * inv_h
+            x2 = y1 + th * (a1 + th * (b1 + th * c1))
+            z = y2 + th * (a2 + th * (b2 + th * c2))
             y_out[k_out, 0] = y0 + th * (a0 + th * (b0 + th * c0))
-            y_out[k_out, 1] = y1 + th * (a1 + th * (b1 + th * c1))
-            y_out[k_out, 2] = y2 + th * (a2 + th * (b2 + th * c2))
+            y_out[k_out, 1] = x2
+            y_out[k_out, 2] = z
+            vmin = min(vmin, abs(x2 + vs))
+            zmax = max(zmax, z)
             k_out += 1
-        return k_out
-    while k_out < n_rows:
-        tk = (g0 + k_out) / srate
-        if tk > tn:
-            break
-        th = (tk - t) * inv_h
-        for r in range(m_out):
-            y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
-        k_out += 1
+    else:
+        while k_out < n_rows:
+            tk = (g0 + k_out) / srate
+            if tk > tn:
+                break
+            th = (tk - t) * inv_h
+            for r in range(m_out):
+                y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
+            vmin = min(vmin, abs(y_out[k_out, 1] + vs))
+            zmax = max(zmax, y_out[k_out, 2])
+            k_out += 1
+    ext[0] = vmin
+    ext[1] = zmax
     return k_out
 
 
 @jit
 def radau_integrate(
-    tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, tau_switch=0.0
+    tier,
+    y,
+    t0,
+    t1,
+    g0,
+    srate,
+    k_out,
+    y_out,
+    p,
+    rtol,
+    atol,
+    n_ctrl,
+    h,
+    hmax,
+    max_steps,
+    stats,
+    ext,
+    tau_switch=0.0,
 ):
     """Advance ``y`` (augmented state, in place) from ``t0`` to ``t1``; as ``rodas_integrate``.
 
     With ``tau_switch > 0`` (reduced tier, arctan law) it stops early with
     status ``SWITCHED`` after the first step that ends with the speed on its
-    slow manifold (inertia time below ``tau_switch / 10``).  Returns
+    slow manifold (inertia time below ``tau_switch / 10``).  ``ext`` (2) keeps
+    ``(min |x_dot|, max z)`` over the samples written.  Returns
     ``(status, next_h, next_k_out, t)``.
     """
     n = y.size
@@ -135,13 +167,15 @@ def radau_integrate(
         if ((g0 + k_out) / srate) == t0:
             for i in range(m_out):
                 y_out[k_out, i] = y[i]
+            ext[0] = min(ext[0], abs(y[1] + p[I_VS]))
+            ext[1] = max(ext[1], y[2])
         k_out += 1
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
         return OK, h, k_out, t
     h = min(h, hmax, t1 - t0)
-    newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, math.sqrt(rtol)))
+    newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, 3.0 * math.sqrt(rtol)))
     have_q = False
     h_prev = h
     h_old = -1.0  # for the predictive controller
@@ -310,7 +344,7 @@ def radau_integrate(
                     acc += RADAU_P[k, i] * Z[i, r]
                 Q[k, r] = acc
         tn = t1 if last else t + h
-        k_out = _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out)
+        k_out = _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, p[I_VS], ext)
         for r in range(n):
             if not math.isfinite(ynew[r]):
                 return NOT_FINITE, h, k_out, t

@@ -57,7 +57,23 @@ def test_ros2_agrees_with_radau_on_the_sprung_tier_and_converges():
     st = np.zeros(4, np.int64)
     atol = np.array([1e-6, 28e-6, 4.5e-7]) * 1e-11
     status, _, _, _ = radau.radau_integrate(
-        SPRUNG, ref, 0.0, T, 0.0, 5.0, 0, yo_ref, k, 1e-11, atol, 3, 1e-7, T, 10**8, st
+        SPRUNG,
+        ref,
+        0.0,
+        T,
+        0.0,
+        5.0,
+        0,
+        yo_ref,
+        k,
+        1e-11,
+        atol,
+        3,
+        1e-7,
+        T,
+        10**8,
+        st,
+        np.array([np.inf, -np.inf]),
     )
     assert status == 0
     errs = []
