@@ -43,26 +43,9 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 @jit
 def reduced_hybrid(
-    y,
-    t0,
-    t1,
-    g0,
-    srate,
-    k_out,
-    y_out,
-    p,
-    rtol,
-    atol,
-    h,
-    hmax,
-    max_steps,
-    stats,
-    phase,
-    tau_switch,
-    yq,
-    hq,
-    ext,
-):
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch,
+    yq, hq, ext,
+):  # fmt: skip
     """Advance the augmented reduced state ``y = (x1, x2, z, W, D)`` from ``t0`` to ``t1``.
 
     ``yq`` (4) holds the manifold state ``(x1, z, W, D)`` across calls while

@@ -68,11 +68,19 @@ def _norm(v, scale, n):
 def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
     """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``.
 
-    On the way it keeps ``ext = (min |x2 + vs|, max z)`` over the samples written (columns 1
-    and 2): the slowest speed and the largest depth, without a second pass over the output.
+    The samples of the step are counted first, on the exact grid times; within the step
+    ``theta`` then advances by ``1 / (srate h)`` per sample (no division per sample).  On the
+    way it keeps ``ext = (min |x2 + vs|, max z)`` over the samples written (columns 1 and 2):
+    the slowest speed and the largest depth, without a second pass over the output.
     """
-    inv_h = 1.0 / h
     n_rows = y_out.shape[0]
+    if k_out >= n_rows or (g0 + k_out) / srate > tn:
+        return k_out
+    k_end = min(n_rows, int(math.floor(tn * srate - g0)) + 2)
+    while k_end > k_out and (g0 + k_end - 1) / srate > tn:
+        k_end -= 1
+    th0 = ((g0 + k_out) / srate - t) / h
+    dth = 1.0 / (srate * h)
     vmin = ext[0]
     zmax = ext[1]
     if m_out == 3:  # the reduced tier, written out
@@ -80,56 +88,32 @@ def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
         a0, a1, a2 = Q[0, 0], Q[0, 1], Q[0, 2]
         b0, b1, b2 = Q[1, 0], Q[1, 1], Q[1, 2]
         c0, c1, c2 = Q[2, 0], Q[2, 1], Q[2, 2]
-        while k_out < n_rows:
-            tk = (g0 + k_out) / srate
-            if tk > tn:
-                break
-            th = (tk - t) * inv_h
+        for k in range(k_out, k_end):
+            th = th0 + (k - k_out) * dth
             x2 = y1 + th * (a1 + th * (b1 + th * c1))
             z = y2 + th * (a2 + th * (b2 + th * c2))
-            y_out[k_out, 0] = y0 + th * (a0 + th * (b0 + th * c0))
-            y_out[k_out, 1] = x2
-            y_out[k_out, 2] = z
+            y_out[k, 0] = y0 + th * (a0 + th * (b0 + th * c0))
+            y_out[k, 1] = x2
+            y_out[k, 2] = z
             vmin = min(vmin, abs(x2 + vs))
             zmax = max(zmax, z)
-            k_out += 1
     else:
-        while k_out < n_rows:
-            tk = (g0 + k_out) / srate
-            if tk > tn:
-                break
-            th = (tk - t) * inv_h
+        for k in range(k_out, k_end):
+            th = th0 + (k - k_out) * dth
             for r in range(m_out):
-                y_out[k_out, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
-            vmin = min(vmin, abs(y_out[k_out, 1] + vs))
-            zmax = max(zmax, y_out[k_out, 2])
-            k_out += 1
+                y_out[k, r] = y[r] + th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r]))
+            vmin = min(vmin, abs(y_out[k, 1] + vs))
+            zmax = max(zmax, y_out[k, 2])
     ext[0] = vmin
     ext[1] = zmax
-    return k_out
+    return k_end
 
 
 @jit
 def radau_integrate(
-    tier,
-    y,
-    t0,
-    t1,
-    g0,
-    srate,
-    k_out,
-    y_out,
-    p,
-    rtol,
-    atol,
-    n_ctrl,
-    h,
-    hmax,
-    max_steps,
-    stats,
-    ext,
+    tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext,
     tau_switch=0.0,
-):
+):  # fmt: skip
     """Advance ``y`` (augmented state, in place) from ``t0`` to ``t1``; as ``rodas_integrate``.
 
     With ``tau_switch > 0`` (reduced tier, arctan law) it stops early with
