@@ -131,7 +131,7 @@ def run(quick=False, progress=print):
     half = [a * 10.0**-e for e in range(3, 12) for a in (1.0, 0.3)]
     lfa_tols = [1e-3, 1e-5, 1e-7, 1e-9] if quick else [t for t in half if t >= 1e-11]
     sp_tols = [1e-3, 1e-5, 1e-7] if quick else [t for t in half if t >= 1e-9]
-    reps = 7  # lfa-sim runs take milliseconds: the median of 7
+    reps = 11  # lfa-sim runs take milliseconds: the median of 11
     rows = []
     summary = {}
     for name, p, fn, vs, dur, start in scenes(quick):

@@ -8,9 +8,9 @@
 2. Lateral head: still pressed, the stage pushes the tip against the
    reference's lateral stop. The slope of the lateral head's voltage against
    the stage position is its sensitivity.
-3. Cross-coupling: lifted off (F_n = 0), the stage keeps deflecting the
-   lateral springs. The normal deflection against the lateral one is
-   c_nl / c_l. Both deflections are read through the S-curve
+3. Cross-coupling: lifted off (F_n = 0), the stage deflects the lateral
+   springs 60 um further. The normal deflection against the lateral one
+   is c_nl / c_l. Both deflections are read through the S-curve
    V = S d exp(-d^2 / 2w^2), with the heads' peak deflection w from their
    data sheet (--head-peak).
 
@@ -47,7 +47,8 @@ def record(lfa, seconds):
 
 
 def push(lfa, speed, distance):
-    """Drive the stage until it has moved ``distance`` (m), recording all the way; then stop it.
+    """Drive the stage at ``speed`` (m/s) until it has moved ``distance`` (m), recording all
+    the way; then stop it.
 
     By position, not by time: the instrument's clock and the script's need not agree.
     """
@@ -59,7 +60,7 @@ def push(lfa, speed, distance):
         parts.append(d)
         x = d["stage_position"]
         start = x[0] if start is None else start
-        if x[-1] - start >= distance:
+        if abs(x[-1] - start) >= distance:
             break
     lfa.change("drive_speed", 0.0)
     return {
@@ -103,10 +104,11 @@ def main(argv=None) -> int:
                 xs, vl = d["stage_position"], d["lateral_head"]
                 s_l = float(np.polyfit(xs, vl, 1)[0])
                 bar.update()
-                # 3. cross-coupling at F_n = 0: lifted off, the springs deflected 30 um further
+                # 3. cross-coupling at F_n = 0: lifted off, the springs deflected 60 um further
+                # (a 200 nm normal signal at c_nl/c_l = 0.0035, against a few nm of head drift)
                 lfa.do("move_piezo", extension=e0 - 5e-6)
                 record(lfa, 0.1)
-                d = push(lfa, 15e-6, 30e-6)
+                d = push(lfa, 15e-6, 60e-6)
                 dl = deflection(d["lateral_head"], s_l, a.head_peak)
                 dn = deflection(d["normal_head"], s_n, a.head_peak)
                 cross = float(np.polyfit(dl, dn, 1)[0])
