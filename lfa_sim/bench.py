@@ -23,6 +23,26 @@ from .physics.parameters import Parameters, kernel_vector
 from .trajectory import initial_state, simulate, state_scales
 
 ERRORS = (1e-3, 1e-5, 1e-7)
+TARGET = 100.0  # the speed-up asked for at each error
+
+
+def error_key(error: float) -> str:
+    """``1e-05`` -> ``"1e-5"``: the keys of ``speedup_at_error``."""
+    mantissa, exponent = f"{error:e}".split("e")
+    m = mantissa.rstrip("0").rstrip(".")
+    return f"{m}e{int(exponent)}"
+
+
+def output_floor(n_samples: int, repeats: int = 11) -> float:
+    """Seconds to allocate and write ``n_samples`` x 3 doubles: what returning the states on
+    the grid costs any method, the integration aside (median of ``repeats``)."""
+
+    def write():
+        y = np.empty((n_samples, 3))
+        y[:] = 0.0
+        return y
+
+    return _median_time(write, repeats)[0]
 
 
 def scenes(quick: bool):
@@ -134,12 +154,15 @@ def run(quick=False, progress=print):
     reps = 11  # lfa-sim runs take milliseconds: the median of 11
     rows = []
     summary = {}
+    floors = {}
     for name, p, fn, vs, dur, start in scenes(quick):
         progress(f"scene {name}: reference ...")
         y0 = initial_state(p, fn, vs, start=start)
         t_out = np.arange(int(round(dur * 1e4)) + 1) / 1e4
         ref = reference(p, fn, vs, dur, t_out, y0)
         curves = {}
+        floor = output_floor(t_out.size)
+        floors[name] = floor
         for model in ("reduced", "full", "quasistatic"):
             for tol in lfa_tols:
                 try:
@@ -194,10 +217,12 @@ def run(quick=False, progress=print):
                 return min(c) if c else None
 
             ours, theirs = best("lfa-sim"), best("scipy")
-            summary[name][f"{target:g}"] = {
+            summary[name][error_key(target)] = {
                 "lfa_sim_s": ours,
                 "scipy_s": theirs,
                 "speedup": (theirs / ours) if ours and theirs else None,
+                # no method can beat scipy by more than this: it would still write the output
+                "bound": (theirs / floor) if theirs else None,
             }
         progress(
             f"  {name}: "
@@ -205,13 +230,19 @@ def run(quick=False, progress=print):
                 f"{k}: {v['speedup']:.0f}x" if v["speedup"] else f"{k}: n/a" for k, v in summary[name].items()
             )
         )
-    speedup = {}
+    speedup, reachable = {}, {}
     for target in ERRORS:
-        vals = [summary[s][f"{target:g}"]["speedup"] for s in summary]
-        known = [v for v in vals if v is not None]
-        speedup[f"{target:g}"] = min(known) if known else None
+        per = [summary[s][error_key(target)] for s in summary]
+        known = [v["speedup"] for v in per if v["speedup"] is not None]
+        speedup[error_key(target)] = min(known) if known else None
+        # the scenes where the target is possible at all: output alone leaves room for it
+        room = [v["speedup"] for v in per if v["speedup"] is not None and v["bound"] >= TARGET]
+        reachable[error_key(target)] = min(room) if room else None
     return {
         "speedup_at_error": speedup,
+        "speedup_at_error_where_reachable": reachable,
+        "target": TARGET,
+        "output_floor_s": floors,
         "per_scene": summary,
         "runs": rows,
         "compile_seconds": compile_s,

@@ -701,21 +701,24 @@ def cmd_bench(args) -> int:
         f"work-precision ({'quick' if args.quick else 'full'}); "
         f"compile time {result['compile_seconds']:.1f} s "
         "(excluded)",
-        f"{'scene':<22} {'error':>6} {'lfa-sim (s)':>12} {'scipy (s)':>10} {'speed-up':>9}",
+        f"{'scene':<22} {'error':>6} {'lfa-sim (s)':>12} {'scipy (s)':>10} {'speed-up':>9} {'bound':>7}",
     ]
     for scene_name, per in result["per_scene"].items():
         for err, v in per.items():
             fmt = lambda x: "-" if x is None else f"{x:.4f}"  # noqa: E731
-            sp = "-" if v["speedup"] is None else f"{v['speedup']:.0f}x"
+            times = lambda x: "-" if x is None else f"{x:.0f}x"  # noqa: E731
             lines.append(
-                f"{scene_name:<22} {err:>6} {fmt(v['lfa_sim_s']):>12} {fmt(v['scipy_s']):>10} {sp:>9}"
+                f"{scene_name:<22} {err:>6} {fmt(v['lfa_sim_s']):>12} {fmt(v['scipy_s']):>10} "
+                f"{times(v['speedup']):>9} {times(v['bound']):>7}"
             )
-    lines.append(
-        "smallest speed-up over the scenes: "
-        + ", ".join(
-            f"{k}: {'-' if v is None else f'{v:.0f}x'}" for k, v in result["speedup_at_error"].items()
-        )
-    )
+    summary = lambda d: ", ".join(f"{k}: {'-' if v is None else f'{v:.0f}x'}" for k, v in d.items())  # noqa: E731
+    floor = max(result["output_floor_s"].values())
+    lines += [
+        f"bound: scipy's time over {floor * 1e3:.2f} ms, the time to write the output alone",
+        "smallest speed-up over the scenes: " + summary(result["speedup_at_error"]),
+        f"smallest where the bound leaves room for {result['target']:.0f}x: "
+        + summary(result["speedup_at_error_where_reachable"]),
+    ]
     if args.plot:
         lines.append(f"wrote {args.plot}")
     payload = {k: v for k, v in result.items() if args.json or k != "runs"}

@@ -65,36 +65,6 @@ def _norm(v, scale, n):
 
 
 @jit
-def _lu_factor_complex(a, piv):
-    """In-place LU of a complex matrix, pivoting on ``|re| + |im|`` (as BLAS izamax); False if
-    singular.  ``lu_solve`` solves with it."""
-    n = a.shape[0]
-    for k in range(n):
-        m = k
-        big = abs(a[k, k].real) + abs(a[k, k].imag)
-        for i in range(k + 1, n):
-            v = abs(a[i, k].real) + abs(a[i, k].imag)
-            if v > big:
-                big = v
-                m = i
-        piv[k] = m
-        if big == 0.0 or not math.isfinite(big):
-            return False
-        if m != k:
-            for j in range(n):
-                tmp = a[k, j]
-                a[k, j] = a[m, j]
-                a[m, j] = tmp
-        inv = 1.0 / a[k, k]
-        for i in range(k + 1, n):
-            a[i, k] *= inv
-            f = a[i, k]
-            for j in range(k + 1, n):
-                a[i, j] -= f * a[k, j]
-    return True
-
-
-@jit
 def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
     """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``.
 
@@ -220,7 +190,7 @@ def radau_integrate(
             Mc[r, r] += gc
         if not lu_factor(Me, pive):
             return SINGULAR, h, k_out, t
-        if not _lu_factor_complex(Mc, pivc):
+        if not lu_factor(Mc, pivc):
             return SINGULAR, h, k_out, t
         for r in range(nc):
             scale[r] = atol[r] + abs(y[r]) * rtol

@@ -44,14 +44,19 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 @jit
 def lu_factor(a, piv):
-    """In-place LU with partial pivoting; False if singular."""
+    """In-place LU with partial pivoting, real or complex; False if singular.
+
+    The pivot is the entry of largest ``|re| + |im|`` (as BLAS izamax; for a real matrix
+    that is ``|a|``), which spares a square root per comparison in the complex case.
+    """
     n = a.shape[0]
     for k in range(n):
         m = k
-        big = abs(a[k, k])
+        big = abs(a[k, k].real) + abs(a[k, k].imag)
         for i in range(k + 1, n):
-            if abs(a[i, k]) > big:
-                big = abs(a[i, k])
+            v = abs(a[i, k].real) + abs(a[i, k].imag)
+            if v > big:
+                big = v
                 m = i
         piv[k] = m
         if big == 0.0 or not math.isfinite(big):

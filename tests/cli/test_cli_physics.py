@@ -121,3 +121,19 @@ def test_figures_command_writes_every_figure(tmp_path):
     for w in written:
         with open(w, "rb") as fh:
             assert fh.read(4) == b"\x89PNG"
+
+
+def test_quick_bench_reports_speedups_at_the_three_errors():
+    """The contract of ``bench work-precision --json`` (its numbers are the benchmark's, not a
+    test's): every error key, lfa-sim ahead of scipy wherever both reached an error, and a
+    bound that no speed-up exceeds (it is scipy's time over the time to write the output)."""
+    r = run("bench", "work-precision", "--quick", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert set(out["speedup_at_error"]) == {"1e-3", "1e-5", "1e-7"}
+    assert set(out["speedup_at_error_where_reachable"]) == {"1e-3", "1e-5", "1e-7"}
+    rows = [v for per in out["per_scene"].values() for v in per.values() if v["speedup"] is not None]
+    assert rows
+    for v in rows:
+        assert v["speedup"] > 1.0
+        assert v["speedup"] < v["bound"]
