@@ -52,6 +52,17 @@ def fail(message: str) -> int:
     return 2
 
 
+def _entry(f, title: str):
+    """The file's one NXentry, the default, with its title and start time; its NXdata is "data"."""
+    f.attrs["default"] = "entry"
+    entry = f.create_group("entry")
+    entry.attrs["NX_class"] = "NXentry"
+    entry.attrs["default"] = "data"
+    entry.create_dataset("title", data=title)
+    entry.create_dataset("start_time", data=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    return entry
+
+
 def write_nexus(
     path, data: dict, units: dict, info: dict, title: str, extra: dict | None = None, signal="lateral_force"
 ):
@@ -59,12 +70,7 @@ def write_nexus(
     import h5py
 
     with h5py.File(path, "w") as f:
-        f.attrs["default"] = "entry"
-        entry = f.create_group("entry")
-        entry.attrs["NX_class"] = "NXentry"
-        entry.attrs["default"] = "data"
-        entry.create_dataset("title", data=title)
-        entry.create_dataset("start_time", data=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        entry = _entry(f, title)
         inst = entry.create_group("instrument")
         inst.attrs["NX_class"] = "NXinstrument"
         t = np.asarray(data["time"])
@@ -97,11 +103,7 @@ def write_table(path, columns: dict, units: dict, info: dict, title: str, signal
     import h5py
 
     with h5py.File(path, "w") as f:
-        f.attrs["default"] = "entry"
-        entry = f.create_group("entry")
-        entry.attrs["NX_class"] = "NXentry"
-        entry.attrs["default"] = "data"
-        entry.create_dataset("title", data=title)
+        entry = _entry(f, title)
         nxdata = entry.create_group("data")
         nxdata.attrs["NX_class"] = "NXdata"
         nxdata.attrs["signal"] = signal

@@ -29,7 +29,19 @@ from .kernels import (
     slip_speed_signed,
     stick_margin,
 )
-from .rodas import MAX_STEPS, NOT_FINITE, OK, S_REJECTED, S_RHS, S_STEPS, STEP_TOO_SMALL, SWITCHED, error_norm
+from .rodas import (
+    MAX_STEPS,
+    NOT_FINITE,
+    OK,
+    S_REJECTED,
+    S_RHS,
+    S_STEPS,
+    STEP_TOO_SMALL,
+    SWITCHED,
+    error_norm,
+    grid_end,
+    grid_start,
+)
 from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
 
 S_EVENTS = 3  # reuses the Jacobian slot of the stats array: events located
@@ -109,11 +121,7 @@ def dopri_integrate(
     m_out = min(y_out.shape[1], n)
     C = np.empty((4, n))
     t = t0
-    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
-        if ((g0 + k_out) / srate) == t0:
-            for i in range(m_out):
-                y_out[k_out, i] = y[i]
-        k_out += 1
+    k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
     if mode == MODE_AUTO and p[I_LAW] != ARCTAN:
         mode = initial_mode(y, p)
     rhs(QUASISTATIC, mode, t, y, p, f0)
@@ -173,7 +181,8 @@ def dopri_integrate(
         else:
             h_used = h
         tn = t1 if last else t + h_used
-        if k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= tn:
+        k_end = grid_end(k_out, g0, srate, tn, y_out.shape[0])
+        if k_end > k_out:
             # the quartic continuous extension, coefficients once per step (Horner)
             for i in range(m_out):
                 for j in range(4):
@@ -181,15 +190,13 @@ def dopri_integrate(
                     for st in range(7):
                         acc += K[st, i] * DOPRI_P[st, j]
                     C[j, i] = h_used * acc
-            inv_h = 1.0 / h_used
-            while k_out < y_out.shape[0]:
-                tk = (g0 + k_out) / srate
-                if tk > tn:
-                    break
-                th = (tk - t) * inv_h
+            th0 = ((g0 + k_out) / srate - t) / h_used
+            dth = 1.0 / (srate * h_used)
+            for k in range(k_out, k_end):
+                th = th0 + (k - k_out) * dth
                 for i in range(m_out):
-                    y_out[k_out, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
-                k_out += 1
+                    y_out[k, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
+            k_out = k_end
         for i in range(n):
             y[i] = ynew[i]
             if not math.isfinite(y[i]):

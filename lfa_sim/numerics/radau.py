@@ -44,6 +44,8 @@ from .rodas import (
     SINGULAR,
     STEP_TOO_SMALL,
     SWITCHED,
+    grid_end,
+    grid_start,
     lu_factor,
     lu_solve,
 )
@@ -68,17 +70,14 @@ def _norm(v, scale, n):
 def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
     """The collocation polynomial on the grid ``(g0 + k) / srate`` up to ``tn``; next ``k_out``.
 
-    The samples of the step are counted first, on the exact grid times; within the step
+    The samples of the step are counted first (``grid_end``); within the step
     ``theta`` then advances by ``1 / (srate h)`` per sample (no division per sample).  On the
     way it keeps ``ext = (min |x2 + vs|, max z)`` over the samples written (columns 1 and 2):
     the slowest speed and the largest depth, without a second pass over the output.
     """
-    n_rows = y_out.shape[0]
-    if k_out >= n_rows or (g0 + k_out) / srate > tn:
+    k_end = grid_end(k_out, g0, srate, tn, y_out.shape[0])
+    if k_end == k_out:
         return k_out
-    k_end = min(n_rows, int(math.floor(tn * srate - g0)) + 2)
-    while k_end > k_out and (g0 + k_end - 1) / srate > tn:
-        k_end -= 1
     th0 = ((g0 + k_out) / srate - t) / h
     dth = 1.0 / (srate * h)
     vmin = ext[0]
@@ -147,13 +146,11 @@ def radau_integrate(
     scale = np.empty(nc)
     ynew = np.empty(n)
     t = t0
-    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
-        if ((g0 + k_out) / srate) == t0:
-            for i in range(m_out):
-                y_out[k_out, i] = y[i]
-            ext[0] = min(ext[0], abs(y[1] + p[I_VS]))
-            ext[1] = max(ext[1], y[2])
-        k_out += 1
+    k_start = k_out
+    k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
+    if k_out > k_start and (g0 + k_out - 1) / srate == t0:  # the start was written
+        ext[0] = min(ext[0], abs(y[1] + p[I_VS]))
+        ext[1] = max(ext[1], y[2])
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:

@@ -98,15 +98,30 @@ def lu_solve(a, piv, b):
 
 
 @jit
-def hermite(y0, f0, y1, f1, h, theta, out):
-    t2 = theta * theta
-    t3 = t2 * theta
-    h00 = 2.0 * t3 - 3.0 * t2 + 1.0
-    h10 = t3 - 2.0 * t2 + theta
-    h01 = -2.0 * t3 + 3.0 * t2
-    h11 = t3 - t2
-    for i in range(y0.size):
-        out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i]
+def grid_start(y, y_out, k_out, g0, srate, t0, m_out):
+    """Skip the grid times ``(g0 + k) / srate`` up to ``t0``, writing ``y`` at one equal to it.
+
+    Returns the next ``k_out``.  The grid is computed as ``(g0 + k) / srate`` everywhere, so a
+    time equal to a segment's end is exactly it (``g0`` a whole number as a float).
+    """
+    while k_out < y_out.shape[0] and (g0 + k_out) / srate <= t0:
+        if (g0 + k_out) / srate == t0:
+            for i in range(m_out):
+                y_out[k_out, i] = y[i]
+        k_out += 1
+    return k_out
+
+
+@jit
+def grid_end(k_out, g0, srate, tn, n_rows):
+    """One past the last grid index ``k >= k_out`` with ``(g0 + k) / srate <= tn`` (the samples of
+    a step ending at ``tn``): a guess from ``tn * srate``, settled on the exact grid times."""
+    if k_out >= n_rows or (g0 + k_out) / srate > tn:
+        return k_out
+    k_end = min(n_rows, int(math.floor(tn * srate - g0)) + 2)
+    while k_end > k_out and (g0 + k_end - 1) / srate > tn:
+        k_end -= 1
+    return k_end
 
 
 @jit
@@ -149,11 +164,7 @@ def rodas_integrate(
     c2 = np.empty(m_out)
     c3 = np.empty(m_out)
     t = t0
-    while k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= t0:
-        if ((g0 + k_out) / srate) == t0:
-            for i in range(m_out):
-                y_out[k_out, i] = y[i]
-        k_out += 1
+    k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
@@ -226,22 +237,21 @@ def rodas_integrate(
         rhs(tier, 2, t + h, ynew, p, f1)
         stats[S_RHS] += 1
         tn = t1 if last else t + h
-        if k_out < y_out.shape[0] and ((g0 + k_out) / srate) <= tn:
+        k_end = grid_end(k_out, g0, srate, tn, y_out.shape[0])
+        if k_end > k_out:
             # cubic Hermite in Horner form, coefficients once per step
             for i in range(m_out):
                 d = ynew[i] - y[i]
                 c1[i] = h * f0[i]
                 c2[i] = 3.0 * d - 2.0 * h * f0[i] - h * f1[i]
                 c3[i] = -2.0 * d + h * f0[i] + h * f1[i]
-            inv_h = 1.0 / h
-            while k_out < y_out.shape[0]:
-                tk = (g0 + k_out) / srate
-                if tk > tn:
-                    break
-                th = (tk - t) * inv_h
+            th0 = ((g0 + k_out) / srate - t) / h
+            dth = 1.0 / (srate * h)
+            for k in range(k_out, k_end):
+                th = th0 + (k - k_out) * dth
                 for i in range(m_out):
-                    y_out[k_out, i] = y[i] + th * (c1[i] + th * (c2[i] + th * c3[i]))
-                k_out += 1
+                    y_out[k, i] = y[i] + th * (c1[i] + th * (c2[i] + th * c3[i]))
+            k_out = k_end
         for i in range(n):
             y[i] = ynew[i]
             f0[i] = f1[i]

@@ -124,16 +124,23 @@ def test_figures_command_writes_every_figure(tmp_path):
 
 
 def test_quick_bench_reports_speedups_at_the_three_errors():
-    """The contract of ``bench work-precision --json`` (its numbers are the benchmark's, not a
-    test's): every error key, lfa-sim ahead of scipy wherever both reached an error, and a
-    bound that no speed-up exceeds (it is scipy's time over the time to write the output)."""
+    """The contract of ``bench work-precision --json``, not its numbers (timings belong to the
+    benchmark): every error key, each speed-up and bound the ratio of the times reported, and
+    the summaries recomputed from the per-scene rows."""
     r = run("bench", "work-precision", "--quick", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert set(out["speedup_at_error"]) == {"1e-3", "1e-5", "1e-7"}
-    assert set(out["speedup_at_error_where_reachable"]) == {"1e-3", "1e-5", "1e-7"}
-    rows = [v for per in out["per_scene"].values() for v in per.values() if v["speedup"] is not None]
-    assert rows
-    for v in rows:
-        assert v["speedup"] > 1.0
-        assert v["speedup"] < v["bound"]
+    keys = {"1e-3", "1e-5", "1e-7"}
+    assert set(out["speedup_at_error"]) == keys and set(out["speedup_at_error_where_reachable"]) == keys
+    for scene, per in out["per_scene"].items():
+        assert set(per) == keys
+        for v in per.values():
+            if v["speedup"] is not None:
+                assert v["speedup"] == pytest.approx(v["scipy_s"] / v["lfa_sim_s"], rel=1e-12)
+            if v["scipy_s"] is not None:
+                assert v["bound"] == pytest.approx(v["scipy_s"] / out["output_floor_s"][scene], rel=1e-12)
+    for k in keys:
+        rows = [per[k] for per in out["per_scene"].values() if per[k]["speedup"] is not None]
+        assert out["speedup_at_error"][k] == (min(v["speedup"] for v in rows) if rows else None)
+        room = [v["speedup"] for v in rows if v["bound"] >= out["target"]]
+        assert out["speedup_at_error_where_reachable"][k] == (min(room) if room else None)

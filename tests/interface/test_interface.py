@@ -88,6 +88,9 @@ def test_a_killed_controller_stops_the_stage_and_latches_a_fault(server_factory)
                 time.sleep(0.05)
             assert time.monotonic() - killed <= 2.0 + 0.5  # the lease time, plus a poll
             assert obs.read("state") in ("retracting", "fault") and obs.read("fault")
+            # the stage brakes at its acceleration: 28 um/s to rest takes 28 ms and 0.39 um
+            # (2.8 ms here at 10x); read it once that is over
+            time.sleep(0.1)
             x1 = obs.read("stage_position")
             time.sleep(0.3)
             assert obs.read("stage_position") == pytest.approx(x1, abs=1e-9)  # stopped
