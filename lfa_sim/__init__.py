@@ -12,6 +12,6 @@ _cache.configure()  # before any kernel is compiled
 
 from .errors import LfaSimError, ParameterError, SolverError  # noqa: E402
 from .physics.parameters import Parameters  # noqa: E402
-from .scene import make_parameters  # noqa: E402
+from .schema import model_parameters as make_parameters  # noqa: E402
 
 __all__ = ["Parameters", "make_parameters", "LfaSimError", "ParameterError", "SolverError", "__version__"]

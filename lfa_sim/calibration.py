@@ -1,9 +1,10 @@
-"""True constants against nominal ones, and the calibrations that recover them.
+"""The calibrations that recover the true constants of an instrument.
 
 A real instrument's constants differ from what its data sheet says.  A scene
 therefore holds the *nominal* instrument (what the calibration believes and
 the data are computed with) and draws the *true* one from a seed, each
-constant within a stated relative tolerance.
+constant within a stated relative tolerance
+(:func:`lfa_sim.instrument.draw_true`).
 
 The calibrations run on the instrument as an experimenter would, against a
 rigid reference sample with a lateral stop (the sample stage's reference
@@ -28,44 +29,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .engine import Engine, Instrument, concatenate
-from .errors import ParameterError
+from .engine import Engine, concatenate
+from .instrument import Instrument, Tolerances, draw_true
 from .instrument.heads import inverse_scurve
-
-
-@dataclass(frozen=True)
-class Tolerances:
-    """Relative half-widths within which the true constants lie around the nominal ones."""
-
-    spring_constants: float = 0.05
-    cross_coupling: float = 0.3
-    head_sensitivity: float = 0.05
-
-
-def draw_true(nominal: Instrument, seed: int, tol: Tolerances | None = None) -> Instrument:
-    """The instrument as it really is: nominal constants scattered by ``tol`` (seeded)."""
-    tol = tol or Tolerances()
-    for name in ("spring_constants", "cross_coupling", "head_sensitivity"):
-        v = getattr(tol, name)
-        if not (0.0 <= v < 1.0):
-            raise ParameterError(f"tolerances.{name}", v, "a relative tolerance from 0 to 1")
-    rng = np.random.default_rng([seed, 7])
-
-    def scatter(x, t):
-        return float(x * (1.0 + t * rng.uniform(-1.0, 1.0)))
-
-    s = nominal.springs
-    springs = replace(
-        s,
-        k_l=scatter(s.k_l, tol.spring_constants),
-        k_n=scatter(s.k_n, tol.spring_constants),
-        cross_nl=scatter(s.cross_nl, tol.cross_coupling),
-        cross_ln=scatter(s.cross_ln, tol.cross_coupling),
-    )
-    lh, nh = nominal.lateral_head, nominal.normal_head
-    lat = replace(lh, sensitivity=scatter(lh.sensitivity, tol.head_sensitivity))
-    nor = replace(nh, sensitivity=scatter(nh.sensitivity, tol.head_sensitivity))
-    return replace(nominal, springs=springs, lateral_head=lat, normal_head=nor)
 
 
 @dataclass(frozen=True)
@@ -112,7 +78,7 @@ def calibrate(engine: Engine, ramp: float = 1.0) -> Calibration:
     rate = engine.sample_rate
     engine.use_reference_sample(True)
     engine.set_drive_speed(0.0)
-    press = nom.surface_at + 3e-6  # a few um into the (nominal) reference surface
+    press = nom.approach.surface_at + 3e-6  # a few um into the (nominal) reference surface
     # normal head: the piezo ramps while pressed; the deflection follows the piezo
     engine.set_piezo(press)
     _record(engine, 0.05)
@@ -123,7 +89,7 @@ def calibrate(engine: Engine, ramp: float = 1.0) -> Calibration:
         engine.set_piezo(press + span * (i + 1) / n)
         chunks.append(concatenate([engine.advance(10)]))
     d = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-    e_mon = d["piezo_monitor"] / engine.misc[4]
+    e_mon = d["piezo_monitor"] / engine.piezo_monitor_gain
     s_n = _slope(e_mon, d["normal_head"])
     # lateral head: pressed, the stage pushes against the stop at 20 um/s
     engine.set_piezo(press)
@@ -132,7 +98,7 @@ def calibrate(engine: Engine, ramp: float = 1.0) -> Calibration:
     d = _record(engine, ramp)
     s_l = _slope(d["stage_position"], d["lateral_head"])
     # cross-coupling at F_n = 0: lifted off, the stage deflects the lateral springs by 60 um
-    engine.set_piezo(nom.surface_at - 5e-6)
+    engine.set_piezo(nom.approach.surface_at - 5e-6)
     engine.set_drive_speed(60e-6 / ramp)
     _record(engine, 0.1)
     d = _record(engine, ramp)

@@ -150,9 +150,9 @@ class Device:
         if name == "drive_speed":
             return e.drive_speed
         if name == "loop_gain":
-            return float(e.cp[0])
+            return e.loop_gain
         if name == "loop_integral_time":
-            return float(e.cp[1])
+            return e.loop_integral_time
         if name == "sample_rate":
             return self.rate
         if name == "block_samples":
@@ -160,7 +160,7 @@ class Device:
         if name == "state":
             return self.state
         if name == "piezo_range":
-            return self.engine.true.piezo.range
+            return self.engine.piezo_range
         if name == "fault":
             return self.fault
         if name == "time":
@@ -281,9 +281,9 @@ class Device:
         elif name == "drive_speed":
             e.set_drive_speed(float(value))
         elif name == "loop_gain":
-            e.set_gains(float(value), float(e.cp[1]))
+            e.set_gains(float(value), e.loop_integral_time)
         elif name == "loop_integral_time":
-            e.set_gains(float(e.cp[0]), float(value))
+            e.set_gains(e.loop_gain, float(value))
         return self.read(name)
 
     def do(self, command, args):
@@ -307,11 +307,11 @@ class Device:
             e.retract()
         elif command == "move_piezo":
             x = args.get("extension")
-            rng = e.true.piezo.range
+            rng = e.piezo_range
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not (0.0 <= x <= rng):
                 raise LFAError("RangeError", f"extension = {x!r}: expected 0 to {rng:g} m", "extension")
             e.set_piezo(float(x))  # the loop is off; the stage runs at drive_speed
-            e.sp[0] = e.drive_speed
+            e.drive_stage()
         elif command == "load_calibration":
             try:
                 e.apply_calibration(

@@ -33,7 +33,13 @@ def _attrs(obj, **kw):
 
 
 class Recorder:
-    def __init__(self, path, sample_rate, units: dict, scene: dict, software: str, protocol: str, title=""):
+    def __init__(
+        self, path, sample_rate, units: dict, scene: dict, software: str, protocol: str, title="",
+        parameter_units=None,
+    ):  # fmt: skip
+        """``units``: each channel's unit; ``parameter_units(path)``: the unit of a scene value
+        (``"springs.k_l"`` -> ``"N/m"``), from the schema (``lfa_sim.schema.units_of``)."""
+        unit_of = parameter_units or (lambda path: "1")
         self.path = path
         self.rate = float(sample_rate)
         self.chunk = max(1, int(round(self.rate)))  # one second
@@ -67,13 +73,13 @@ class Recorder:
             for key, value in _flatten(scene.get(section, {}), section).items():
                 if isinstance(value, (int, float)) and not isinstance(value, bool):
                     ds = cal.create_dataset(key, data=value)
-                    ds.attrs["units"] = _unit_of(key)
+                    ds.attrs["units"] = unit_of(key)
         sample = entry.create_group("sample")
         _attrs(sample, NX_class="NXsample")
         sample.create_dataset("name", data="polyester film (HMMM crosslinked), hard paraboloid tip")
         for key, value in scene.get("contact", {}).items():
             ds = sample.create_dataset(key, data=value)
-            ds.attrs["units"] = _unit_of("contact." + key)
+            ds.attrs["units"] = unit_of("contact." + key)
         data = entry.create_group("data")
         _attrs(data, NX_class="NXdata", signal="lateral_force", axes="time")
         data["lateral_force"] = self.logs["lateral_force"][0]
@@ -136,21 +142,6 @@ def _flatten(d, prefix):
         else:
             out[f"{prefix}.{k}"] = v
     return out
-
-
-_UNITS = {
-    "k_l": "N/m", "k_n": "N/m", "cross_nl": "1", "cross_ln": "1", "sensitivity": "V/m", "peak": "m",
-    "offset": "m", "white_noise": "m", "pink_noise": "m", "drift": "m/s^0.5", "range": "m",
-    "resonance": "Hz", "damping": "1", "slew_rate": "m/s", "creep": "1", "creep_time": "s",
-    "hysteresis": "m", "hysteresis_weight": "1", "gain": "m/N", "integral_time": "s", "output_low": "m",
-    "output_high": "m", "sample_rate": "Hz", "oversampling": "1", "antialias_cutoff": "1", "adc_bits": "1",
-    "adc_range": "V", "c": "1", "L": "m", "eta": "Pa s", "sigma0": "Pa", "m": "kg", "E_star": "Pa",
-    "R": "m", "z0_factor": "1", "film_thickness": "m", "crossover_speed": "m/s",
-}  # fmt: skip
-
-
-def _unit_of(key: str) -> str:
-    return _UNITS.get(key.rsplit(".", 1)[-1], "1")
 
 
 def read(path) -> dict:

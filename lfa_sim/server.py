@@ -24,6 +24,7 @@ from lfa_protocol import LFAError
 
 from .device import Device
 from .errors import ParameterError
+from .schema import units_of
 
 
 def is_loopback(endpoint: str) -> bool:
@@ -109,6 +110,7 @@ class Server:
             self.recorder = Recorder(
                 record, info["sample_rate"], info["channels"], self.device.scene.as_dict(),
                 f"lfa-sim {__version__}", P.VERSION, title=f"lfa-sim serve {self.device.scene.name}",
+                parameter_units=units_of,
             )  # fmt: skip
         self.running = True
 

@@ -18,43 +18,70 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from ..quantity import quantity
 from ._jit import kernel
 
+# state slots
 C_INTEGRAL = 0  # integrator state (N)
 C_OUTPUT = 1  # last output (m)
-C_SATURATED = 2  # 1.0 while the output is limited
-N_CONTROLLER = 3
+N_CONTROLLER = 2
+
+# slots of the packed settings (FeedbackLoop.pack)
+LOOP_GAIN = 0  # m/N
+LOOP_TI = 1  # integral time (s)
+LOOP_LOW = 2  # output limits (m)
+LOOP_HIGH = 3
+LOOP_SETPOINT = 4  # the normal force it holds (N): the one place the setpoint is kept
+N_LOOP = 5
 
 
 @dataclass(frozen=True)
 class FeedbackLoop:
-    gain: float = 5e-5  # m/N
-    integral_time: float = 2e-3  # s
-    output_low: float = 0.0  # m (piezo extension)
-    output_high: float = 100e-6  # m
-    ideal: bool = False
+    gain: float = quantity(5e-5, "m/N", 1e-9, 1e-2, "P-gain: piezo extension per N of force error")
+    integral_time: float = quantity(2e-3, "s", 1e-5, 10.0, "integral time T_i")
+    output_low: float = quantity(0.0, "m", 0.0, 1e-3, "lowest piezo extension the loop commands")
+    output_high: float = quantity(
+        100e-6,
+        "m",
+        0.0,
+        1e-3,
+        "highest piezo extension the loop commands (at most the piezo range)",
+        low_open=True,
+    )
+    ideal: bool = quantity(False, "", help="true: F_n held exactly at the setpoint (the paper's Eq. 26)")
+
+    def pack(self, setpoint: float) -> np.ndarray:
+        """The loop's settings and its setpoint (N), in the ``LOOP_*`` slots."""
+        cp = np.empty(N_LOOP)
+        cp[LOOP_GAIN] = self.gain
+        cp[LOOP_TI] = self.integral_time
+        cp[LOOP_LOW] = self.output_low
+        cp[LOOP_HIGH] = self.output_high
+        cp[LOOP_SETPOINT] = setpoint
+        return cp
 
 
 @kernel
-def pi_step(state, error, gain, integral_time, dt, low, high):
-    """One controller update; returns the command (m)."""
-    integ = state[C_INTEGRAL] + error * dt / integral_time
-    out = gain * (error + integ)
-    sat = 0.0
-    if out > high:
-        out = high
-        sat = 1.0
+def pi_step(state, error, cp, dt):
+    """One controller update; returns ``(command (m), limited)``."""
+    integ = state[C_INTEGRAL] + error * dt / cp[LOOP_TI]
+    out = cp[LOOP_GAIN] * (error + integ)
+    limited = False
+    if out > cp[LOOP_HIGH]:
+        out = cp[LOOP_HIGH]
+        limited = True
         if error > 0.0:
             integ = state[C_INTEGRAL]  # do not wind up further
-    elif out < low:
-        out = low
-        sat = 1.0
+    elif out < cp[LOOP_LOW]:
+        out = cp[LOOP_LOW]
+        limited = True
         if error < 0.0:
             integ = state[C_INTEGRAL]
     state[C_INTEGRAL] = integ
     state[C_OUTPUT] = out
-    state[C_SATURATED] = sat
-    return out
+    return out, limited
 
 
 @kernel
@@ -62,4 +89,3 @@ def pi_bumpless(state, error, command, gain):
     """Take over from another source at ``command`` (m) without a jump."""
     state[C_INTEGRAL] = command / gain - error
     state[C_OUTPUT] = command
-    state[C_SATURATED] = 0.0

@@ -25,25 +25,55 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..quantity import quantity
 from ._jit import kernel
 
 #: a signal above this fraction of the peak voltage is flagged as near the peak
 NEAR_PEAK = 0.98
 
+# a head's constants, packed (pack_heads): sensitivity, peak, offset
+HEAD_S = 0
+HEAD_PEAK = 1
+HEAD_OFFSET = 2
+N_HEAD = 3
+# where each head's constants start: the true ones make the signal, the nominal ones read it
+HV_TRUE_LATERAL = 0
+HV_TRUE_NORMAL = 3
+HV_NOMINAL_LATERAL = 6
+HV_NOMINAL_NORMAL = 9
+N_HV = 12
+
 
 @dataclass(frozen=True)
 class FocusErrorHead:
-    sensitivity: float = 5e4  # V/m (0.05 V/um)
-    peak: float = 120e-6  # deflection at the S-curve's peaks (m)
-    offset: float = 0.0  # deflection the head reads as zero (m)
-    white_noise: float = 10e-9  # rms per sample at 10 kHz (m)
-    pink_noise: float = 2e-9  # rms per decade of the 1/f noise (m)
-    drift: float = 2e-9  # random-walk drift (m / sqrt(s))
+    sensitivity: float = quantity(5e4, "V/m", 1e2, 1e8, "slope of the S-curve at zero (0.05 V/um)")
+    peak: float = quantity(120e-6, "m", 1e-7, 1e-3, "deflection at the S-curve's peaks")
+    offset: float = quantity(0.0, "m", -1e-3, 1e-3, "deflection the head reads as zero")
+    white_noise: float = quantity(10e-9, "m", 0.0, 1e-6, "white noise, rms per sample at 10 kHz")
+    pink_noise: float = quantity(2e-9, "m", 0.0, 1e-6, "1/f noise, rms per decade")
+    drift: float = quantity(2e-9, "m/s^0.5", 0.0, 1e-6, "random-walk drift, per square root of a second")
 
     @property
     def peak_voltage(self) -> float:
         """``S w e^-1/2`` (V)."""
         return self.sensitivity * self.peak * math.exp(-0.5)
+
+
+def pack_heads(
+    true_lateral: FocusErrorHead, true_normal: FocusErrorHead, lateral: FocusErrorHead, normal: FocusErrorHead
+) -> np.ndarray:
+    """The four heads' constants (true and nominal, lateral and normal) in the ``HV_*`` blocks."""
+    hv = np.empty(N_HV)
+    for start, h in (
+        (HV_TRUE_LATERAL, true_lateral),
+        (HV_TRUE_NORMAL, true_normal),
+        (HV_NOMINAL_LATERAL, lateral),
+        (HV_NOMINAL_NORMAL, normal),
+    ):
+        hv[start + HEAD_S] = h.sensitivity
+        hv[start + HEAD_PEAK] = h.peak
+        hv[start + HEAD_OFFSET] = h.offset
+    return hv
 
 
 @kernel

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..quantity import quantity
 from ._jit import kernel
 
 # state slots
@@ -25,17 +26,33 @@ P_CREEP = 2  # creep element (m)
 P_PLAY = 3  # play operator (m)
 N_PIEZO = 4
 
+# slots of the packed settings (Piezo.pack)
+PV_PHI_UU = 0  # exact zero-order-hold step: u+ = phi_uu u + phi_uv v + g_u c
+PV_PHI_UV = 1
+PV_PHI_VU = 2  # v+ = phi_vu u + phi_vv v + g_v c
+PV_PHI_VV = 3
+PV_G_U = 4
+PV_G_V = 5
+PV_SLEW = 6  # slew rate (m/s)
+PV_RANGE = 7  # travel (m)
+PV_CREEP = 8  # creeping fraction (1)
+PV_CREEP_A = 9  # exp(-dt / creep_time) (1)
+PV_HYST = 10  # play width (m)
+PV_HYST_WEIGHT = 11  # (1)
+PV_DT = 12  # sample period (s)
+N_PV = 13
+
 
 @dataclass(frozen=True)
 class Piezo:
-    range: float = 100e-6  # m
-    resonance: float = 2e3  # Hz
-    damping: float = 0.4  # zeta (1)
-    slew_rate: float = 5e-3  # m/s
-    creep: float = 0.0  # fraction that creeps (1); 0 = off
-    creep_time: float = 10.0  # s
-    hysteresis: float = 0.0  # play width (m); 0 = off
-    hysteresis_weight: float = 0.1  # (1)
+    range: float = quantity(100e-6, "m", 1e-6, 1e-3, "travel of the piezo")
+    resonance: float = quantity(2e3, "Hz", 10.0, 1e6, "resonance of the piezo and its load")
+    damping: float = quantity(0.4, "1", 0.01, 10.0, "damping ratio zeta of the resonance")
+    slew_rate: float = quantity(5e-3, "m/s", 1e-6, 10.0, "largest speed of the amplifier's output")
+    creep: float = quantity(0.0, "1", 0.0, 0.5, "fraction of a move that creeps (0: off)")
+    creep_time: float = quantity(10.0, "s", 1e-3, 1e4, "time constant of the creep")
+    hysteresis: float = quantity(0.0, "m", 0.0, 1e-4, "width of the hysteresis play operator (0: off)")
+    hysteresis_weight: float = quantity(0.1, "1", 0.0, 1.0, "weight of the play operator in the output")
 
     def discretise(self, dt: float) -> np.ndarray:
         """``(phi00, phi01, phi10, phi11, g0, g1)``: exact ZOH step over ``dt`` (s)."""
@@ -44,12 +61,18 @@ class Piezo:
         e = expm(a * dt)
         return np.array([e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]])
 
-    def vector(self, dt: float) -> np.ndarray:
-        """Everything :func:`piezo_step` needs, packed."""
-        d = self.discretise(dt)
-        creep_a = math.exp(-dt / self.creep_time) if self.creep > 0 else 1.0
-        extra = [self.slew_rate, self.range, self.creep, creep_a, self.hysteresis, self.hysteresis_weight, dt]
-        return np.concatenate([d, extra])
+    def pack(self, dt: float) -> np.ndarray:
+        """Everything :func:`piezo_step` needs, in the ``PV_*`` slots."""
+        pv = np.empty(N_PV)
+        pv[PV_PHI_UU : PV_G_V + 1] = self.discretise(dt)
+        pv[PV_SLEW] = self.slew_rate
+        pv[PV_RANGE] = self.range
+        pv[PV_CREEP] = self.creep
+        pv[PV_CREEP_A] = math.exp(-dt / self.creep_time) if self.creep > 0 else 1.0
+        pv[PV_HYST] = self.hysteresis
+        pv[PV_HYST_WEIGHT] = self.hysteresis_weight
+        pv[PV_DT] = dt
+        return pv
 
 
 def expm(a: np.ndarray) -> np.ndarray:
@@ -72,10 +95,10 @@ def piezo_step(state, command, pv):
     """Advance the piezo over one sample period; returns ``(extension, at_end_stop)``."""
     u = state[P_U]
     v = state[P_V]
-    un = pv[0] * u + pv[1] * v + pv[4] * command
-    vn = pv[2] * u + pv[3] * v + pv[5] * command
-    slew = pv[6]
-    dt = pv[12]
+    un = pv[PV_PHI_UU] * u + pv[PV_PHI_UV] * v + pv[PV_G_U] * command
+    vn = pv[PV_PHI_VU] * u + pv[PV_PHI_VV] * v + pv[PV_G_V] * command
+    slew = pv[PV_SLEW]
+    dt = pv[PV_DT]
     if (un - u) > slew * dt:
         un = u + slew * dt
         vn = min(vn, slew)
@@ -92,17 +115,19 @@ def piezo_output(state, pv):
     """Extension (m) with creep and hysteresis, kept on the end stops; ``(u, at_stop)``."""
     u = state[P_U]
     out = u
-    if pv[8] > 0.0:  # creep: a fraction follows the linear part with a lag
-        state[P_CREEP] = pv[9] * state[P_CREEP] + (1.0 - pv[9]) * u
-        out = (1.0 - pv[8]) * u + pv[8] * state[P_CREEP]
-    if pv[10] > 0.0:  # hysteresis: play operator
-        half = 0.5 * pv[10]
+    if pv[PV_CREEP] > 0.0:  # creep: a fraction follows the linear part with a lag
+        a = pv[PV_CREEP_A]
+        state[P_CREEP] = a * state[P_CREEP] + (1.0 - a) * u
+        out = (1.0 - pv[PV_CREEP]) * u + pv[PV_CREEP] * state[P_CREEP]
+    if pv[PV_HYST] > 0.0:  # hysteresis: play operator
+        half = 0.5 * pv[PV_HYST]
         if u - state[P_PLAY] > half:
             state[P_PLAY] = u - half
         elif state[P_PLAY] - u > half:
             state[P_PLAY] = u + half
-        out = (1.0 - pv[11]) * out + pv[11] * state[P_PLAY]
-    rng = pv[7]
+        w = pv[PV_HYST_WEIGHT]
+        out = (1.0 - w) * out + w * state[P_PLAY]
+    rng = pv[PV_RANGE]
     if out <= 0.0:
         return 0.0, True
     if out >= rng:

@@ -18,13 +18,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..quantity import quantity
+
+# slots of a packed stiffness matrix (LeafSprings.pack_stiffness): K = C^-1
+K_NN = 0
+K_NL = 1
+K_LN = 2
+K_LL = 3
+N_K = 4
+
 
 @dataclass(frozen=True)
 class LeafSprings:
-    k_l: float = 137.0  # lateral spring constant (N/m)
-    k_n: float = 1000.0  # normal spring constant (N/m)
-    cross_nl: float = 0.004  # c_nl / c_l: normal deflection per lateral force, relative (1)
-    cross_ln: float = 0.0025  # c_ln / c_n: lateral deflection per normal force, relative (1)
+    k_l: float = quantity(137.0, "N/m", 7.0, 1000.0, "lateral spring constant of the leaf-spring unit")
+    k_n: float = quantity(1000.0, "N/m", 20.0, 4000.0, "normal spring constant of the leaf-spring unit")
+    cross_nl: float = quantity(
+        0.004, "1", 0.0, 0.1, "cross-coupling c_nl / c_l: normal deflection per lateral force, relative"
+    )
+    cross_ln: float = quantity(
+        0.0025, "1", 0.0, 0.1, "cross-coupling c_ln / c_n: lateral deflection per normal force, relative"
+    )
 
     def compliance(self) -> np.ndarray:
         """``C`` of Eq. (18), rows ``(dz, dx)``, columns ``(F_n, F_l)`` (m/N)."""
@@ -34,6 +47,13 @@ class LeafSprings:
     def stiffness(self) -> np.ndarray:
         """``K = C^-1``: forces ``(F_n, F_l)`` from deflections ``(dz, dx)`` (N/m)."""
         return np.linalg.inv(self.compliance())
+
+    def pack_stiffness(self) -> np.ndarray:
+        """``K`` in the ``K_*`` slots."""
+        k = self.stiffness()
+        out = np.empty(N_K)
+        out[K_NN], out[K_NL], out[K_LN], out[K_LL] = k[0, 0], k[0, 1], k[1, 0], k[1, 1]
+        return out
 
     def deflections(self, normal_force, lateral_force):
         """``(dz, dx)`` (m) under ``(F_n, F_l)`` (N)."""

@@ -10,20 +10,39 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from ..quantity import quantity
 from ._jit import kernel
 
+# state slots
 S_POSITION = 0  # m
 S_SPEED = 1  # m/s
-N_STAGE = 2
+S_COMMAND = 2  # the speed it is told to drive at (m/s); 0 when stopped
+N_STAGE = 3
+
+# slots of the packed settings (Stage.pack)
+STAGE_ACCELERATION = 0  # m/s^2
+STAGE_START_DELAY = 1  # s
+STAGE_TRAVEL = 2  # m
+N_STAGE_SETTINGS = 3
 
 REAL_SPEED_RANGE = (1e-6, 40e-6)  # m/s
 
 
 @dataclass(frozen=True)
 class Stage:
-    acceleration: float = 1e-3  # m/s^2
-    start_delay: float = 1.0  # s (t0)
-    travel: float = 10e-3  # m
+    acceleration: float = quantity(1e-3, "m/s^2", 1e-6, 10.0, "acceleration of the stage")
+    start_delay: float = quantity(1.0, "s", 0.0, 3600.0, "t0 between landing and the start of the drive")
+    travel: float = quantity(10e-3, "m", 1e-4, 1.0, "travel of the stage")
+
+    def pack(self) -> np.ndarray:
+        """The settings in the ``STAGE_*`` slots."""
+        sp = np.empty(N_STAGE_SETTINGS)
+        sp[STAGE_ACCELERATION] = self.acceleration
+        sp[STAGE_START_DELAY] = self.start_delay
+        sp[STAGE_TRAVEL] = self.travel
+        return sp
 
     def warnings(self, drive_speed: float) -> list[str]:
         lo, hi = REAL_SPEED_RANGE

@@ -29,22 +29,23 @@ from .kernels import (
     slip_speed_signed,
     stick_margin,
 )
-from .rodas import (
+from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
+from .toolbox import (
+    CARRY_MODE,
     MAX_STEPS,
     NOT_FINITE,
     OK,
+    S_EVENTS,
     S_REJECTED,
     S_RHS,
     S_STEPS,
     STEP_TOO_SMALL,
     SWITCHED,
+    Result,
     error_norm,
     grid_end,
     grid_start,
 )
-from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
-
-S_EVENTS = 3  # reuses the Jacobian slot of the stats array: events located
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
 
@@ -102,15 +103,17 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
 
 @jit
 def dopri_integrate(
-    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, mode, tau_switch=0.0
-):
-    """Advance the augmented quasistatic state from ``t0`` to ``t1``.
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, carry,
+    tau_switch=0.0,
+):  # fmt: skip
+    """Advance the augmented quasistatic state from ``t0`` to ``t1``; returns a :data:`Result`.
 
-    Returns ``(status, next_h, next_k_out, mode, t)``; ``mode`` carries the
-    stick/slip state across calls.  With ``tau_switch > 0`` (the arctan
-    law's slow manifold, see ``hybrid``) it stops with status ``SWITCHED``
-    after the first step where the inertia time exceeds ``tau_switch``.
+    ``carry[CARRY_MODE]`` holds the stick/slip mode across calls.  With
+    ``tau_switch > 0`` (the arctan law's slow manifold, see ``hybrid``) it
+    stops with status ``SWITCHED`` after the first step where the inertia time
+    exceeds ``tau_switch``.
     """
+    mode = carry[CARRY_MODE]
     n = y.size
     f0 = np.empty(n)
     K = np.empty((7, n))
@@ -127,14 +130,17 @@ def dopri_integrate(
     rhs(QUASISTATIC, mode, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
-        return OK, h, k_out, mode, t
+        carry[CARRY_MODE] = mode
+        return Result(OK, h, k_out, t)
     h = min(h, hmax, t1 - t0)
     steps = 0
     while t < t1:
         if steps >= max_steps:
-            return MAX_STEPS, h, k_out, mode, t
+            carry[CARRY_MODE] = mode
+            return Result(MAX_STEPS, h, k_out, t)
         if h <= 1e-14 * max(abs(t), 1e-30):
-            return STEP_TOO_SMALL, h, k_out, mode, t
+            carry[CARRY_MODE] = mode
+            return Result(STEP_TOO_SMALL, h, k_out, t)
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -200,7 +206,8 @@ def dopri_integrate(
         for i in range(n):
             y[i] = ynew[i]
             if not math.isfinite(y[i]):
-                return NOT_FINITE, h, k_out, mode, t
+                carry[CARRY_MODE] = mode
+                return Result(NOT_FINITE, h, k_out, t)
         t = tn
         if switched:
             if mode == MODE_STICK:
@@ -218,5 +225,7 @@ def dopri_integrate(
         if tau_switch > 0.0:
             vm = quasistatic_speed(y[0], y[1], p)
             if inertia_time(vm, y[1], p) > tau_switch:
-                return SWITCHED, h, k_out, mode, t
-    return OK, h, k_out, mode, t
+                carry[CARRY_MODE] = mode
+                return Result(SWITCHED, h, k_out, t)
+    carry[CARRY_MODE] = mode
+    return Result(OK, h, k_out, t)

@@ -32,25 +32,27 @@ from ..physics.systems import quasistatic_speed
 from .dopri import dopri_integrate
 from .kernels import MODE_AUTO, REDUCED
 from .radau import radau_integrate
-from .rodas import OK, SWITCHED
+from .toolbox import CARRY_MODE, CARRY_PHASE, OK, SWITCHED, Result
 
 INERTIAL = 0
 MANIFOLD = 1
 TAU_SWITCH = 1e-9  # s
+YQ_H = 4  # slot of the manifold phase's step size in ``yq`` (after its state x1, z, W, D)
+N_YQ = 5
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
 @jit
 def reduced_hybrid(
-    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, phase, tau_switch,
-    yq, hq, ext,
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, carry, tau_switch,
+    yq, ext,
 ):  # fmt: skip
     """Advance the augmented reduced state ``y = (x1, x2, z, W, D)`` from ``t0`` to ``t1``.
 
-    ``yq`` (4) holds the manifold state ``(x1, z, W, D)`` across calls while
-    ``phase == MANIFOLD``; ``h``/``hq`` are the step sizes of the two phases.
-    Returns ``(status, h, hq, k_out, phase)``; ``y_out`` gets ``(x1, x2, z)`` and
+    ``carry[CARRY_PHASE]`` is the phase across calls; ``yq`` (5) holds the manifold state
+    ``(x1, z, W, D)`` while the phase is ``MANIFOLD``, and in ``yq[YQ_H]`` its step size;
+    ``h`` is the inertial phase's.  Returns a :data:`Result`; ``y_out`` gets ``(x1, x2, z)`` and
     ``ext`` keeps ``(min |x_dot|, max z)`` over them.
     """
     vs = p[I_VS]
@@ -59,14 +61,17 @@ def reduced_hybrid(
     atol_q[0] = atol[0]
     atol_q[1] = atol[2]
     t = t0
+    phase = carry[CARRY_PHASE]
     while True:
         if phase == INERTIAL:
-            status, h, k_out, t = radau_integrate(
+            r = radau_integrate(
                 REDUCED, y, t, t1, g0, srate, k_out, y_out, p, rtol, atol, 3, h, hmax, max_steps, stats,
                 ext, tau_switch,
             )  # fmt: skip
+            status, h, k_out, t = r.status, r.h, r.k_out, r.t
             if status != SWITCHED:
-                return status, h, hq, k_out, phase
+                carry[CARRY_PHASE] = phase
+                return Result(status, h, k_out, t)
             v = y[1] + vs
             vm = quasistatic_speed(y[0], y[2], p)
             yq[0] = y[0]
@@ -76,10 +81,13 @@ def reduced_hybrid(
             phase = MANIFOLD
         else:
             k0 = k_out
-            status, hq, k_out, _, t = dopri_integrate(
-                yq, t, t1, g0, srate, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, hq, hmax, max_steps, stats,
-                MODE_AUTO, tau_switch,
+            carry[CARRY_MODE] = MODE_AUTO
+            r = dopri_integrate(
+                yq[:YQ_H], t, t1, g0, srate, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, yq[YQ_H], hmax,
+                max_steps, stats, carry, tau_switch,
             )  # fmt: skip
+            status, k_out, t = r.status, r.k_out, r.t
+            yq[YQ_H] = r.h
             vg = -1.0
             for k in range(k0, k_out):
                 vg = quasistatic_speed(y_out[k, 0], y_out[k, 2], p, vg)
@@ -93,9 +101,10 @@ def reduced_hybrid(
             y[3] = yq[2]
             y[4] = yq[3] - 0.5 * m * vm * vm
             if status != SWITCHED:
-                return status, h, hq, k_out, phase
+                carry[CARRY_PHASE] = phase
+                return Result(status, h, k_out, t)
             phase = INERTIAL
             h = tau_switch  # restart the inertial phase on the scale it resolves
 
 
-__all__ = ["reduced_hybrid", "INERTIAL", "MANIFOLD", "TAU_SWITCH", "OK"]
+__all__ = ["reduced_hybrid", "INERTIAL", "MANIFOLD", "TAU_SWITCH", "YQ_H", "N_YQ", "OK"]

@@ -32,7 +32,8 @@ from numba import njit
 from ..physics.parameters import I_VS
 from ..physics.systems import quasistatic_speed
 from .kernels import inertia_time, jac, rhs
-from .rodas import (
+from .tableaus import RADAU_A, RADAU_ALPHA, RADAU_BETA, RADAU_C, RADAU_E, RADAU_MU, RADAU_P, RADAU_T, RADAU_TI
+from .toolbox import (
     MAX_STEPS,
     N_STATS,
     NOT_FINITE,
@@ -44,15 +45,16 @@ from .rodas import (
     SINGULAR,
     STEP_TOO_SMALL,
     SWITCHED,
+    Result,
     grid_end,
     grid_start,
     lu_factor,
     lu_solve,
 )
-from .tableaus import RADAU_A, RADAU_ALPHA, RADAU_BETA, RADAU_C, RADAU_E, RADAU_MU, RADAU_P, RADAU_T, RADAU_TI
 
 NEWTON_MAXITER = 10
 jit = njit(cache=True, nogil=True, error_model="numpy")
+jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
 __all__ = ["radau_integrate", "N_STATS", "MAX_STEPS", "STEP_TOO_SMALL", "SINGULAR"]
 
@@ -108,6 +110,174 @@ def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
     return k_end
 
 
+@jit_inline
+def _newton_matrices(J, h, nc, Me, pive, Mc, pivc):
+    """Factor ``mu/h I - J`` and ``(alpha + i beta)/h I - J`` (the physical block); False if singular."""
+    g = RADAU_MU / h
+    gc = complex(RADAU_ALPHA / h, RADAU_BETA / h)
+    for r in range(nc):
+        for c in range(nc):
+            Me[r, c] = -J[r, c]
+            Mc[r, c] = -J[r, c]
+        Me[r, r] += g
+        Mc[r, r] += gc
+    if not lu_factor(Me, pive):
+        return False
+    return lu_factor(Mc, pivc)
+
+
+@jit_inline
+def _starting_guess(Z, W, Q, have_q, h, h_prev, n, nc):
+    """The stages from the last collocation polynomial, extrapolated (zero without one); ``W = T^-1 Z``."""
+    for i in range(3):
+        if have_q:
+            th = 1.0 + RADAU_C[i] * h / h_prev
+            for r in range(n):
+                Z[i, r] = th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r])) - (Q[0, r] + Q[1, r] + Q[2, r])
+        else:
+            for r in range(n):
+                Z[i, r] = 0.0
+    for i in range(3):
+        for r in range(nc):
+            W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
+
+
+@jit_inline
+def _newton(tier, t, h, y, p, ws, Me, pive, Mc, pivc, scale, newton_tol, faccon, n, nc, stats):
+    """Simplified Newton on the stages, as RADAU5.  Returns ``(converged, iterations, the step
+    factor after a failure, the contraction rate theta / (1 - theta))``."""
+    Z, W, F, u, fe, TF, dW, bc, G = ws
+    N = 3 * nc
+    g = RADAU_MU / h
+    converged = False
+    dn_old = -1.0
+    thq_old = 1.0
+    hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
+    faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
+    n_iter = 0
+    inv_h = 1.0 / h
+    for it in range(NEWTON_MAXITER):
+        n_iter = it + 1
+        finite = True
+        for i in range(3):
+            for r in range(n):
+                u[r] = y[r] + Z[i, r]
+            rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
+            for r in range(n):
+                F[i, r] = fe[r]
+                if not math.isfinite(fe[r]):
+                    finite = False
+        stats[S_RHS] += 3
+        if not finite:
+            break
+        # (L/h (x) I - I (x) J) dW = -(L/h (x) I) W + (T^{-1} (x) I) F
+        for i in range(3):
+            for r in range(nc):
+                TF[i, r] = RADAU_TI[i, 0] * F[0, r] + RADAU_TI[i, 1] * F[1, r] + RADAU_TI[i, 2] * F[2, r]
+        for r in range(nc):
+            dW[0, r] = TF[0, r] - g * W[0, r]
+            bc[r] = complex(
+                TF[1, r] - (RADAU_ALPHA * W[1, r] - RADAU_BETA * W[2, r]) * inv_h,
+                TF[2, r] - (RADAU_BETA * W[1, r] + RADAU_ALPHA * W[2, r]) * inv_h,
+            )
+        lu_solve(Me, pive, dW[0])
+        lu_solve(Mc, pivc, bc)
+        for r in range(nc):
+            dW[1, r] = bc[r].real
+            dW[2, r] = bc[r].imag
+        sq = 0.0
+        for i in range(3):
+            for r in range(nc):
+                dz = RADAU_T[i, 0] * dW[0, r] + RADAU_T[i, 1] * dW[1, r] + RADAU_T[i, 2] * dW[2, r]
+                G[i * nc + r] = dz
+                e = dz / scale[r]
+                sq += e * e
+        dn = math.sqrt(sq / N)
+        if not math.isfinite(dn):
+            break
+        if it >= 1:
+            # the contraction rate (geometric mean of the last two), as RADAU5
+            thq = dn / dn_old
+            theta = thq if it == 1 else math.sqrt(thq * thq_old)
+            thq_old = thq
+            if theta >= 0.99:
+                break  # diverging
+            faccon = theta / (1.0 - theta)
+            dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
+            if dyth >= 1.0:
+                # too slow to converge in the iterations left: shrink by what it lacks
+                qnewt = max(1e-4, min(20.0, dyth))
+                hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))
+                break
+        for i in range(3):
+            for r in range(nc):
+                Z[i, r] += G[i * nc + r]
+                W[i, r] += dW[i, r]
+        if faccon * dn <= newton_tol:
+            converged = True
+            break
+        dn_old = dn
+    return converged, n_iter, hfail, faccon
+
+
+@jit_inline
+def _error_estimate(
+    tier, t, h, y, ynew, f0, p, Z, Me, pive, atol, rtol, err, ZE, u, fe, scale, refine, n, nc, stats
+):
+    """RADAU5's embedded estimate ``(mu/h I - J)^-1 (f0 + sum E_i Z_i / h)``, refined once with a
+    fresh right-hand side when ``refine`` and it exceeds 1; its scaled norm."""
+    for r in range(nc):
+        acc = 0.0
+        for i in range(3):
+            acc += RADAU_E[i] * Z[i, r]
+        ZE[r] = acc / h
+        err[r] = f0[r] + ZE[r]
+        scale[r] = atol[r] + max(abs(y[r]), abs(ynew[r])) * rtol
+    lu_solve(Me, pive, err)
+    en = _norm(err, scale, nc)
+    if en > 1.0 and refine:
+        for r in range(n):
+            u[r] = y[r]
+        for r in range(nc):
+            u[r] += err[r]
+        rhs(tier, 2, t, u, p, fe)
+        stats[S_RHS] += 1
+        for r in range(nc):
+            err[r] = fe[r] + ZE[r]
+        lu_solve(Me, pive, err)
+        en = _norm(err, scale, nc)
+    if not math.isfinite(en):
+        en = 1e10
+    return en
+
+
+@jit_inline
+def _step_factor(en, safety, h, h_old, err_old, rejected, newton_failed):
+    """The next step's factor after an accepted one: RADAU5's, with Gustafsson's predictive
+    controller, no growth right after a rejection, at least 0.2."""
+    if en == 0.0:
+        factor = 10.0
+    else:
+        factor = min(10.0, safety * en**-0.25)
+        if h_old > 0.0 and err_old > 0.0 and not rejected:
+            pred = h / h_old * (err_old / en) ** 0.25
+            factor = min(factor, safety * pred * en**-0.25) if pred < 1.0 else factor
+    if newton_failed or rejected:
+        factor = min(factor, 1.0)  # no growth right after a rejection (as RADAU5)
+    return max(factor, 0.2)
+
+
+@jit_inline
+def _on_manifold(y, p, tau_switch):
+    """The step ended with the speed on its slow manifold (inertia time below ``tau_switch / 10``
+    at the actual speed and at the manifold speed)."""
+    v = y[1] + p[I_VS]
+    if inertia_time(v, y[2], p) < 0.1 * tau_switch:
+        vm = quasistatic_speed(y[0], y[2], p)
+        return inertia_time(vm, y[2], p) < 0.1 * tau_switch
+    return False
+
+
 @jit
 def radau_integrate(
     tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext,
@@ -118,31 +288,26 @@ def radau_integrate(
     With ``tau_switch > 0`` (reduced tier, arctan law) it stops early with
     status ``SWITCHED`` after the first step that ends with the speed on its
     slow manifold (inertia time below ``tau_switch / 10``).  ``ext`` (2) keeps
-    ``(min |x_dot|, max z)`` over the samples written.  Returns
-    ``(status, next_h, next_k_out, t)``.
+    ``(min |x_dot|, max z)`` over the samples written.  Returns a :data:`Result`.
     """
     n = y.size
     nc = n_ctrl
-    N = 3 * nc
     m_out = min(y_out.shape[1], n)
     f0 = np.empty(n)
-    u = np.empty(n)
-    Z = np.zeros((3, n))
-    F = np.empty((3, n))
     Q = np.zeros((3, n))  # collocation polynomial of the last accepted step
     J = np.empty((n, n))
-    W = np.empty((3, nc))  # the stage increments, transformed: W = T^{-1} Z
-    TF = np.empty((3, nc))
-    dW = np.empty((3, nc))
+    # the stages Z, their transform W = T^{-1} Z, and the Newton iteration's scratch
+    ws = (
+        np.zeros((3, n)), np.empty((3, nc)), np.empty((3, n)), np.empty(n), np.empty(n),
+        np.empty((3, nc)), np.empty((3, nc)), np.empty(nc, dtype=np.complex128), np.empty(3 * nc),
+    )  # fmt: skip
+    Z, W, F, u, fe = ws[0], ws[1], ws[2], ws[3], ws[4]
     Mc = np.empty((nc, nc), dtype=np.complex128)
     pivc = np.empty(nc, dtype=np.int64)
-    bc = np.empty(nc, dtype=np.complex128)
     Me = np.empty((nc, nc))
     pive = np.empty(nc, dtype=np.int64)
-    G = np.empty(N)
     err = np.empty(nc)
     ZE = np.empty(nc)
-    fe = np.empty(n)
     scale = np.empty(nc)
     ynew = np.empty(n)
     t = t0
@@ -154,7 +319,7 @@ def radau_integrate(
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
-        return OK, h, k_out, t
+        return Result(OK, h, k_out, t)
     h = min(h, hmax, t1 - t0)
     newton_tol = max(10.0 * 2.220446049250313e-16 / rtol, min(0.03, 3.0 * math.sqrt(rtol)))
     have_q = False
@@ -167,110 +332,23 @@ def radau_integrate(
     steps = 0
     while t < t1:
         if steps >= max_steps:
-            return MAX_STEPS, h, k_out, t
+            return Result(MAX_STEPS, h, k_out, t)
         if h <= 1e-14 * max(abs(t), 1e-30):
-            return STEP_TOO_SMALL, h, k_out, t
+            return Result(STEP_TOO_SMALL, h, k_out, t)
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
             last = True
         jac(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
-        # the two Newton matrices (physical block only): mu/h I - J and (alpha + i beta)/h I - J
-        g = RADAU_MU / h
-        gc = complex(RADAU_ALPHA / h, RADAU_BETA / h)
-        for r in range(nc):
-            for c in range(nc):
-                Me[r, c] = -J[r, c]
-                Mc[r, c] = -J[r, c]
-            Me[r, r] += g
-            Mc[r, r] += gc
-        if not lu_factor(Me, pive):
-            return SINGULAR, h, k_out, t
-        if not lu_factor(Mc, pivc):
-            return SINGULAR, h, k_out, t
+        if not _newton_matrices(J, h, nc, Me, pive, Mc, pivc):
+            return Result(SINGULAR, h, k_out, t)
         for r in range(nc):
             scale[r] = atol[r] + abs(y[r]) * rtol
-        # starting guess: the previous collocation polynomial, extrapolated
-        for i in range(3):
-            if have_q:
-                th = 1.0 + RADAU_C[i] * h / h_prev
-                for r in range(n):
-                    Z[i, r] = th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r])) - (Q[0, r] + Q[1, r] + Q[2, r])
-            else:
-                for r in range(n):
-                    Z[i, r] = 0.0
-        for i in range(3):
-            for r in range(nc):
-                W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
-        converged = False
-        dn_old = -1.0
-        thq_old = 1.0
-        hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
-        faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
-        n_iter = 0
-        inv_h = 1.0 / h
-        for it in range(NEWTON_MAXITER):
-            n_iter = it + 1
-            finite = True
-            for i in range(3):
-                for r in range(n):
-                    u[r] = y[r] + Z[i, r]
-                rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
-                for r in range(n):
-                    F[i, r] = fe[r]
-                    if not math.isfinite(fe[r]):
-                        finite = False
-            stats[S_RHS] += 3
-            if not finite:
-                break
-            # (L/h (x) I - I (x) J) dW = -(L/h (x) I) W + (T^{-1} (x) I) F
-            for i in range(3):
-                for r in range(nc):
-                    TF[i, r] = RADAU_TI[i, 0] * F[0, r] + RADAU_TI[i, 1] * F[1, r] + RADAU_TI[i, 2] * F[2, r]
-            for r in range(nc):
-                dW[0, r] = TF[0, r] - g * W[0, r]
-                bc[r] = complex(
-                    TF[1, r] - (RADAU_ALPHA * W[1, r] - RADAU_BETA * W[2, r]) * inv_h,
-                    TF[2, r] - (RADAU_BETA * W[1, r] + RADAU_ALPHA * W[2, r]) * inv_h,
-                )
-            lu_solve(Me, pive, dW[0])
-            lu_solve(Mc, pivc, bc)
-            for r in range(nc):
-                dW[1, r] = bc[r].real
-                dW[2, r] = bc[r].imag
-            s = 0.0
-            for i in range(3):
-                for r in range(nc):
-                    dz = RADAU_T[i, 0] * dW[0, r] + RADAU_T[i, 1] * dW[1, r] + RADAU_T[i, 2] * dW[2, r]
-                    G[i * nc + r] = dz
-                    e = dz / scale[r]
-                    s += e * e
-            dn = math.sqrt(s / N)
-            if not math.isfinite(dn):
-                break
-            if it >= 1:
-                # the contraction rate (geometric mean of the last two), as RADAU5
-                thq = dn / dn_old
-                theta = thq if it == 1 else math.sqrt(thq * thq_old)
-                thq_old = thq
-                if theta >= 0.99:
-                    break  # diverging
-                faccon = theta / (1.0 - theta)
-                dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
-                if dyth >= 1.0:
-                    # too slow to converge in the iterations left: shrink by what it lacks
-                    qnewt = max(1e-4, min(20.0, dyth))
-                    hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))
-                    break
-            for i in range(3):
-                for r in range(nc):
-                    Z[i, r] += G[i * nc + r]
-                    W[i, r] += dW[i, r]
-            if faccon * dn <= newton_tol:
-                converged = True
-                break
-            dn_old = dn
+        _starting_guess(Z, W, Q, have_q, h, h_prev, n, nc)
+        converged, n_iter, hfail, faccon = _newton(
+            tier, t, h, y, p, ws, Me, pive, Mc, pivc, scale, newton_tol, faccon, n, nc, stats
+        )
         steps += 1
         stats[S_STEPS] += 1
         if not converged:
@@ -288,29 +366,10 @@ def radau_integrate(
                 Z[i, r] = acc
         for r in range(n):
             ynew[r] = y[r] + Z[2, r]
-        # embedded error estimate
-        for r in range(nc):
-            acc = 0.0
-            for i in range(3):
-                acc += RADAU_E[i] * Z[i, r]
-            ZE[r] = acc / h
-            err[r] = f0[r] + ZE[r]
-            scale[r] = atol[r] + max(abs(y[r]), abs(ynew[r])) * rtol
-        lu_solve(Me, pive, err)
-        en = _norm(err, scale, nc)
-        if en > 1.0 and (steps == 1 or rejected):
-            for r in range(n):
-                u[r] = y[r]
-            for r in range(nc):
-                u[r] += err[r]
-            rhs(tier, 2, t, u, p, fe)
-            stats[S_RHS] += 1
-            for r in range(nc):
-                err[r] = fe[r] + ZE[r]
-            lu_solve(Me, pive, err)
-            en = _norm(err, scale, nc)
-        if not math.isfinite(en):
-            en = 1e10
+        refine = steps == 1 or rejected
+        en = _error_estimate(
+            tier, t, h, y, ynew, f0, p, Z, Me, pive, atol, rtol, err, ZE, u, fe, scale, refine, n, nc, stats
+        )
         safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
         if en > 1.0:
             stats[S_REJECTED] += 1
@@ -328,32 +387,19 @@ def radau_integrate(
         k_out = _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, p[I_VS], ext)
         for r in range(n):
             if not math.isfinite(ynew[r]):
-                return NOT_FINITE, h, k_out, t
+                return Result(NOT_FINITE, h, k_out, t)
             y[r] = ynew[r]
         rhs(tier, 2, tn, y, p, f0)
         stats[S_RHS] += 1
         t = tn
         have_q = True
         h_prev = h
-        if en == 0.0:
-            factor = 10.0
-        else:
-            factor = min(10.0, safety * en**-0.25)
-            if h_old > 0.0 and err_old > 0.0 and not rejected:
-                pred = h / h_old * (err_old / en) ** 0.25
-                factor = min(factor, safety * pred * en**-0.25) if pred < 1.0 else factor
-        if newton_failed or rejected:
-            factor = min(factor, 1.0)  # no growth right after a rejection (as RADAU5)
-            newton_failed = False
-        factor = max(factor, 0.2)
+        factor = _step_factor(en, safety, h, h_old, err_old, rejected, newton_failed)
+        newton_failed = False
         h_old = h
         err_old = max(en, 1e-10)
         rejected = False
         h = min(h * factor, hmax)
-        if tau_switch > 0.0:
-            v = y[1] + p[I_VS]
-            if inertia_time(v, y[2], p) < 0.1 * tau_switch:
-                vm = quasistatic_speed(y[0], y[2], p)
-                if inertia_time(vm, y[2], p) < 0.1 * tau_switch:
-                    return SWITCHED, h, k_out, t
-    return OK, h, k_out, t
+        if tau_switch > 0.0 and _on_manifold(y, p, tau_switch):
+            return Result(SWITCHED, h, k_out, t)
+    return Result(OK, h, k_out, t)

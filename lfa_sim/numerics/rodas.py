@@ -16,122 +16,25 @@ from numba import njit
 
 from .kernels import jac, rhs
 from .tableaus import RODAS_A, RODAS_ALPHA, RODAS_C, RODAS_GAMMA
-
-OK = 0
-MAX_STEPS = 1
-STEP_TOO_SMALL = 2
-NOT_FINITE = 3
-SINGULAR = 4
-SWITCHED = 5  # the hybrid driver's phase switch: not a failure
-STATUS_TEXT = {
-    OK: "ok",
-    MAX_STEPS: "the step limit was reached",
-    STEP_TOO_SMALL: "the step size fell below the round-off limit",
-    NOT_FINITE: "the solution became non-finite",
-    SINGULAR: "the iteration matrix became singular",
-    SWITCHED: "switched phase",
-}
-
-# stats slots
-S_STEPS = 0
-S_REJECTED = 1
-S_RHS = 2
-S_JAC = 3
-N_STATS = 4
+from .toolbox import (
+    MAX_STEPS,
+    NOT_FINITE,
+    OK,
+    S_JAC,
+    S_REJECTED,
+    S_RHS,
+    S_STEPS,
+    SINGULAR,
+    STEP_TOO_SMALL,
+    Result,
+    error_norm,
+    grid_end,
+    grid_start,
+    lu_factor,
+    lu_solve,
+)
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
-
-
-@jit
-def lu_factor(a, piv):
-    """In-place LU with partial pivoting, real or complex; False if singular.
-
-    The pivot is the entry of largest ``|re| + |im|`` (as BLAS izamax; for a real matrix
-    that is ``|a|``), which spares a square root per comparison in the complex case.
-    """
-    n = a.shape[0]
-    for k in range(n):
-        m = k
-        big = abs(a[k, k].real) + abs(a[k, k].imag)
-        for i in range(k + 1, n):
-            v = abs(a[i, k].real) + abs(a[i, k].imag)
-            if v > big:
-                big = v
-                m = i
-        piv[k] = m
-        if big == 0.0 or not math.isfinite(big):
-            return False
-        if m != k:
-            for j in range(n):
-                tmp = a[k, j]
-                a[k, j] = a[m, j]
-                a[m, j] = tmp
-        inv = 1.0 / a[k, k]
-        for i in range(k + 1, n):
-            a[i, k] *= inv
-            f = a[i, k]
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    a[i, j] -= f * a[k, j]
-    return True
-
-
-@jit
-def lu_solve(a, piv, b):
-    """Solve in place for the first ``n = a.shape[0]`` entries of ``b`` (the rest untouched)."""
-    n = a.shape[0]
-    # rows were swapped whole during factorisation: permute b first, then substitute
-    for k in range(n):
-        m = piv[k]
-        if m != k:
-            tmp = b[k]
-            b[k] = b[m]
-            b[m] = tmp
-    for k in range(n):
-        for i in range(k + 1, n):
-            b[i] -= a[i, k] * b[k]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= a[i, j] * b[j]
-        b[i] = s / a[i, i]
-
-
-@jit
-def grid_start(y, y_out, k_out, g0, srate, t0, m_out):
-    """Skip the grid times ``(g0 + k) / srate`` up to ``t0``, writing ``y`` at one equal to it.
-
-    Returns the next ``k_out``.  The grid is computed as ``(g0 + k) / srate`` everywhere, so a
-    time equal to a segment's end is exactly it (``g0`` a whole number as a float).
-    """
-    while k_out < y_out.shape[0] and (g0 + k_out) / srate <= t0:
-        if (g0 + k_out) / srate == t0:
-            for i in range(m_out):
-                y_out[k_out, i] = y[i]
-        k_out += 1
-    return k_out
-
-
-@jit
-def grid_end(k_out, g0, srate, tn, n_rows):
-    """One past the last grid index ``k >= k_out`` with ``(g0 + k) / srate <= tn`` (the samples of
-    a step ending at ``tn``): a guess from ``tn * srate``, settled on the exact grid times."""
-    if k_out >= n_rows or (g0 + k_out) / srate > tn:
-        return k_out
-    k_end = min(n_rows, int(math.floor(tn * srate - g0)) + 2)
-    while k_end > k_out and (g0 + k_end - 1) / srate > tn:
-        k_end -= 1
-    return k_end
-
-
-@jit
-def error_norm(err, y0, y1, rtol, atol, n_ctrl):
-    s = 0.0
-    for i in range(n_ctrl):
-        sc = atol[i] + rtol * max(abs(y0[i]), abs(y1[i]))
-        e = err[i] / sc
-        s += e * e
-    return math.sqrt(s / n_ctrl)
 
 
 @jit
@@ -146,7 +49,7 @@ def rodas_integrate(
     its first ``y_out.shape[1]`` components (the caller may leave out the
     quadratures).  Only the first ``n_ctrl`` components enter the
     error control (the quadratures follow).  Returns
-    ``(status, next_h, next_k_out)``.
+    a :data:`Result`.
     """
     n = y.size
     f0 = np.empty(n)
@@ -168,15 +71,15 @@ def rodas_integrate(
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
-        return OK, h, k_out
+        return Result(OK, h, k_out, t)
     h = min(h, hmax, t1 - t0)
     steps = 0
     reject_run = 0
     while t < t1:
         if steps >= max_steps:
-            return MAX_STEPS, h, k_out
+            return Result(MAX_STEPS, h, k_out, t)
         if h <= 1e-14 * max(abs(t), 1e-30):
-            return STEP_TOO_SMALL, h, k_out
+            return Result(STEP_TOO_SMALL, h, k_out, t)
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -191,7 +94,7 @@ def rodas_integrate(
                 M[i, j] = -J[i, j]
             M[i, i] += g
         if not lu_factor(M, piv):
-            return SINGULAR, h, k_out
+            return Result(SINGULAR, h, k_out, t)
         finite = True
         for s in range(6):
             if s == 0:
@@ -229,7 +132,7 @@ def rodas_integrate(
             stats[S_REJECTED] += 1
             reject_run += 1
             if reject_run > 50:
-                return NOT_FINITE, h, k_out
+                return Result(NOT_FINITE, h, k_out, t)
             fac = 0.2 if not math.isfinite(err) else max(0.2, 0.9 * err**-0.25)
             h *= fac
             continue
@@ -258,4 +161,4 @@ def rodas_integrate(
         t = tn
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.25))
         h = min(h * fac, hmax)
-    return OK, h, k_out
+    return Result(OK, h, k_out, t)

@@ -29,7 +29,8 @@ from numba import njit
 
 from ..physics.systems import sprung_forces
 from .kernels import SPRUNG, jac, rhs, sprung_ft
-from .rodas import (
+from .tableaus import ROS2_GAMMA
+from .toolbox import (
     MAX_STEPS,
     NOT_FINITE,
     OK,
@@ -39,11 +40,11 @@ from .rodas import (
     S_STEPS,
     SINGULAR,
     STEP_TOO_SMALL,
+    Result,
     error_norm,
     lu_factor,
     lu_solve,
 )
-from .tableaus import ROS2_GAMMA
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
 # the tick loop calls the integrator once per sample period: inlined into it, the
@@ -92,7 +93,7 @@ def ros2_integrate(
 ):  # fmt: skip
     """Advance ``y`` (augmented, in place) from ``t0`` to ``t1``; as ``rodas_integrate``.
 
-    Returns ``(status, next_h, next_k_out)``.
+    Returns a :data:`~lfa_sim.numerics.toolbox.Result`.
     """
     n = y.size
     nc = n_ctrl
@@ -104,7 +105,7 @@ def ros2_integrate(
                 y_out[k_out, i] = y[i]
         k_out += 1
     if t1 <= t0:
-        return OK, h, k_out
+        return Result(OK, h, k_out, t)
     rhs(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     h = min(h, hmax, t1 - t0)
@@ -112,9 +113,9 @@ def ros2_integrate(
     g = ROS2_GAMMA
     while t < t1:
         if steps >= max_steps:
-            return MAX_STEPS, h, k_out
+            return Result(MAX_STEPS, h, k_out, t)
         if h <= 1e-14 * max(abs(t), 1e-30):
-            return STEP_TOO_SMALL, h, k_out
+            return Result(STEP_TOO_SMALL, h, k_out, t)
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -131,7 +132,7 @@ def ros2_integrate(
                     M[i, j] = -gh * J[i, j]
                 M[i, i] += 1.0
             if not lu_factor(M, piv):
-                return SINGULAR, h, k_out
+                return Result(SINGULAR, h, k_out, t)
             jstate[J_H] = h
         jstate[J_AGE] += 1.0
         # stage 1
@@ -190,10 +191,10 @@ def ros2_integrate(
             y[i] = ynew[i]
             f0[i] = f1[i]
             if not math.isfinite(y[i]):
-                return NOT_FINITE, h, k_out
+                return Result(NOT_FINITE, h, k_out, t)
         t = tn
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 / math.sqrt(err)))
         if 1.0 <= fac <= 1.2:
             fac = 1.0  # keep h, and with it the factorised W
         h = min(h * fac, hmax)
-    return OK, h, k_out
+    return Result(OK, h, k_out, t)

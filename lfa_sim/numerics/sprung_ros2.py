@@ -18,9 +18,20 @@ from numba import njit
 
 from ..physics.systems import sprung_forces
 from .kernels import sprung_f, sprung_ft, sprung_jacobian_augmented
-from .rodas import MAX_STEPS, NOT_FINITE, OK, S_JAC, S_REJECTED, S_RHS, S_STEPS, SINGULAR, STEP_TOO_SMALL
 from .ros2 import JAC_REUSE
 from .tableaus import ROS2_GAMMA
+from .toolbox import (
+    MAX_STEPS,
+    NOT_FINITE,
+    OK,
+    S_JAC,
+    S_REJECTED,
+    S_RHS,
+    S_STEPS,
+    SINGULAR,
+    STEP_TOO_SMALL,
+    Result,
+)
 
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -87,7 +98,7 @@ def _invert_w(gh, wc):
 @jit_inline
 def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc):
     """Advance ``y = (x1, x2, z, W, D)`` (in place) from ``t0`` to ``t1``; dense output of
-    ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns ``(status, next_h, k_out)``.
+    ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns a :data:`~lfa_sim.numerics.toolbox.Result`.
     """
     x1 = y[0]
     x2 = y[1]
@@ -98,7 +109,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
     while k_out < t_out.size and t_out[k_out] <= t0:
         k_out += 1
     if t1 <= t0:
-        return OK, h, k_out
+        return Result(OK, h, k_out, t0)
     t = t0
     f0, f1_, f2, f3, f4 = sprung_f(t, x1, x2, z, p)
     stats[S_RHS] += 1
@@ -111,10 +122,10 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
     while t < t1:
         if steps >= max_steps:
             y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
-            return MAX_STEPS, h, k_out
+            return Result(MAX_STEPS, h, k_out, t)
         if h <= 1e-14 * max(abs(t), 1e-30):
             y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
-            return STEP_TOO_SMALL, h, k_out
+            return Result(STEP_TOO_SMALL, h, k_out, t)
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -126,7 +137,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
                 stats[S_JAC] += 1
                 wc[WC_AGE] = 0.0
             if not _invert_w(gh, wc):
-                return SINGULAR, h, k_out
+                return Result(SINGULAR, h, k_out, t)
             wc[WC_H] = h
         wc[WC_AGE] += 1.0
         fn, _ = sprung_forces(t, x1, z, p)
@@ -190,7 +201,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
                 y_out[k_out, 2] = h00 * z + h10 * f2 + h01 * n2 + h11 * g2
                 k_out += 1
         if not (math.isfinite(n0) and math.isfinite(n1) and math.isfinite(n2)):
-            return NOT_FINITE, h, k_out
+            return Result(NOT_FINITE, h, k_out, t)
         x1, x2, z, qw, qd = n0, n1, n2, n3, n4
         f0, f1_, f2, f3, f4 = g0, g1, g2, g3, g4
         t = tn
@@ -199,7 +210,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
             fac = 1.0
         h = min(h * fac, hmax)
     y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
-    return OK, h, k_out
+    return Result(OK, h, k_out, t)
 
 
 def cache():

@@ -1,7 +1,8 @@
 """Model parameters of the ploughing contact, as plain data in SI units.
 
-The container holds no validation: values enter through :mod:`lfa_sim.scene`,
-which checks them.  Fields may be floats or numpy arrays; every physics
+The container holds no validation: each field declares its unit, limits
+and help (:func:`lfa_sim.quantity.quantity`), and values enter through
+:mod:`lfa_sim.schema`, which checks them.  Fields may be floats or numpy arrays; every physics
 function broadcasts over them, so a parameter family is one call.
 
 The compiled kernels take the same numbers packed into a flat float64 vector
@@ -13,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
+
+from ..quantity import quantity
 
 # Slots of the kernel parameter vector.
 I_C = 0  # ratio tau_eff / sigma_x (1)
@@ -62,17 +65,21 @@ class Parameters:
         the paper's ``L pi / (2 eta c_sigma)`` (m/s).
     """
 
-    c: float = 1.0
-    L: float = 1e-6
-    eta: float = 20e6
-    sigma0: float = 70e6
-    m: float = 1e-4
-    E_star: float = 4e9
-    k_l: float = 137.0
-    R: float = 4e-6
-    z0_factor: float = 0.5
-    film_thickness: float = 20e-6
-    crossover_speed: float = 1e-11
+    c: float = quantity(1.0, "1", 0.0, 10.0, "tau_eff / sigma_x, shear against ploughing stress")
+    L: float = quantity(1e-6, "m", 1e-9, 1e-3, "length turning sliding speed into strain rate (Eq. 21)")
+    eta: float = quantity(20e6, "Pa s", 1e3, 1e12, "viscosity of the Bingham film (Eq. 23)")
+    sigma0: float = quantity(70e6, "Pa", 1e3, 1e10, "yield stress of the film (Eq. 23)")
+    m: float = quantity(1e-4, "kg", 1e-9, 10.0, "moving mass of the probe")
+    E_star: float = quantity(4e9, "Pa", 1e5, 1e12, "reduced elastic modulus (Eq. 10)")
+    k_l: float = quantity(137.0, "N/m", 7.0, 1000.0, "lateral (driving) spring constant")
+    R: float = quantity(4e-6, "m", 1e-8, 1e-3, "tip radius")
+    z0_factor: float = quantity(
+        0.5, "1", 0.0, 10.0, "prefactor of the minimum depth z0, Eq. (13)", low_open=True
+    )
+    film_thickness: float = quantity(20e-6, "m", 1e-8, 1e-2, "thickness of the polymer film")
+    crossover_speed: float = quantity(
+        1e-11, "m/s", 1e-20, 1e-6, "speed at which the regularised yield stress (Eq. 24) sets in"
+    )
 
     @property
     def z0(self):

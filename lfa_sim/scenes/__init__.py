@@ -1,14 +1,13 @@
 """Scenes: a contact, an operating point and an instrument, as TOML files.
 
-A scene file has the sections ``[contact]`` (Table I; any field of
-:class:`~lfa_sim.physics.parameters.Parameters` except ``k_l``, which
-belongs to the springs), ``[operating]`` (``normal_force``, ``drive_speed``),
+A scene file has one table per section of the schema (:mod:`lfa_sim.schema`):
+``[contact]`` (Table I; ``k_l`` belongs to ``[springs]``), ``[operating]``,
 ``[springs]``, ``[heads.lateral]``, ``[heads.normal]``, ``[daq]``,
 ``[piezo]``, ``[loop]``, ``[stage]``, ``[approach]``, ``[calibration]``
-(``seed`` and the tolerances of the true constants) and ``[integration]``
-(``rtol``).  Every value is in SI units; everything left out takes the
-default documented in ``table1.toml``.  Unknown sections or keys, and values
-out of range, are errors that name the key, the value and what was expected.
+(``seed`` and the tolerances of the true constants) and ``[integration]``.
+Every value is in SI units; everything left out takes its default (listed
+with its unit in ``table1.toml``).  Unknown sections or keys, and values out
+of range, are errors that name the key, the value and what was expected.
 
 Built-in scenes: ``table1`` (the default) and ``fig6`` (7.2 mN, 28 um/s,
 k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6).
@@ -16,85 +15,29 @@ k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6).
 
 from __future__ import annotations
 
-import math
 import os
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 
-from ..calibration import Tolerances, draw_true
-from ..engine import Engine, Instrument
+from .. import schema
+from ..engine import Engine
 from ..errors import ParameterError
-from ..instrument.controller import FeedbackLoop
-from ..instrument.daq import Acquisition
-from ..instrument.heads import FocusErrorHead
-from ..instrument.piezo import Piezo
-from ..instrument.springs import LeafSprings
-from ..instrument.stage import Stage
+from ..instrument import (
+    Acquisition,
+    Approach,
+    FeedbackLoop,
+    FocusErrorHead,
+    Instrument,
+    LeafSprings,
+    Piezo,
+    Stage,
+    Tolerances,
+    draw_true,
+)
 from ..physics.parameters import Parameters
-from ..scene import MODEL_FIELDS, OPERATING_FIELDS
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 BUILTIN = ("table1", "fig6")
-
-# (low, high, unit[, low_open]) per key; None: unbounded on that side. The kind (bool,
-# whole number, number) follows the dataclass default.
-LIMITS = {
-    "springs": {
-        "k_l": (7.0, 1000.0, "N/m"),
-        "k_n": (20.0, 4000.0, "N/m"),
-        "cross_nl": (0.0, 0.1, "1"),
-        "cross_ln": (0.0, 0.1, "1"),
-    },
-    "heads": {
-        "sensitivity": (0.0, None, "V/m", True),
-        "peak": (0.0, None, "m", True),
-        "offset": (-1e-3, 1e-3, "m"),
-        "white_noise": (0.0, 1e-6, "m"),
-        "pink_noise": (0.0, 1e-6, "m"),
-        "drift": (0.0, 1e-6, "m/s^0.5"),
-    },
-    "daq": {
-        "sample_rate": (100.0, 1e6, "Hz"),
-        "oversampling": (1, 64, "1"),
-        "antialias_cutoff": (0.05, 0.5, "1"),
-        "adc_bits": (8, 24, "1"),
-        "adc_range": (0.0, None, "V", True),
-    },
-    "piezo": {
-        "range": (0.0, None, "m", True),
-        "resonance": (0.0, None, "Hz", True),
-        "damping": (0.0, None, "1", True),
-        "slew_rate": (0.0, None, "m/s", True),
-        "creep": (0.0, 0.5, "1"),
-        "creep_time": (0.0, None, "s", True),
-        "hysteresis": (0.0, 1e-4, "m"),
-        "hysteresis_weight": (0.0, 1.0, "1"),
-    },
-    "loop": {
-        "gain": (0.0, None, "m/N", True),
-        "integral_time": (0.0, None, "s", True),
-        "output_low": (0.0, None, "m"),
-        "output_high": (0.0, None, "m", True),
-        "ideal": (None, None, "bool"),
-    },
-    "stage": {
-        "acceleration": (0.0, None, "m/s^2", True),
-        "start_delay": (0.0, None, "s"),
-        "travel": (0.0, None, "m", True),
-    },
-    "approach": {
-        "surface_at": (0.0, None, "m", True),
-        "approach_speed": (0.0, None, "m/s", True),
-        "approach_start": (0.0, None, "m", True),
-    },
-    "calibration": {
-        "seed": (0, 2**63 - 1, "1"),
-        "spring_constants": (0.0, 0.5, "1"),
-        "cross_coupling": (0.0, 0.9, "1"),
-        "head_sensitivity": (0.0, 0.5, "1"),
-    },
-    "integration": {"rtol": (1e-10, 1e-2, "1")},
-}
 
 
 @dataclass(frozen=True)
@@ -123,15 +66,17 @@ class Scene:
         )  # fmt: skip
 
     def as_dict(self) -> dict:
-        """The scene as nested plain data (for recordings and ``--json``)."""
+        """The scene as nested plain data, in the sections of a scene file (recordings, ``--json``)."""
 
         def dc(obj):
             return {f.name: getattr(obj, f.name) for f in fields(obj)}
 
         inst = self.nominal
+        contact = self.contact.as_dict()
+        contact.pop("k_l")  # the springs' value
         return {
             "name": self.name,
-            "contact": self.contact.as_dict(),
+            "contact": contact,
             "operating": {"normal_force": self.normal_force, "drive_speed": self.drive_speed},
             "springs": dc(inst.springs),
             "heads": {"lateral": dc(inst.lateral_head), "normal": dc(inst.normal_head)},
@@ -139,115 +84,83 @@ class Scene:
             "piezo": dc(inst.piezo),
             "loop": dc(inst.loop),
             "stage": dc(inst.stage),
-            "approach": {k: getattr(inst, k) for k in ("surface_at", "approach_speed", "approach_start")},
+            "approach": dc(inst.approach),
             "calibration": {"seed": self.seed, **dc(self.tolerances)},
             "integration": {"rtol": self.rtol},
         }
 
 
-def _check(where: str, key: str, value, default, limits):
-    low, high, unit = limits[:3]
-    low_open = len(limits) > 3 and limits[3]
-    u = f" {unit}" if unit not in ("1", "bool") else ""
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ParameterError(where, value, "true or false")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int) or not (low <= value <= high):
-            raise ParameterError(where, value, f"a whole number from {low} to {high}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(where, value, f"a finite number{u}")
-    x = float(value)
-    if high is not None and not (low <= x <= high):
-        raise ParameterError(where, value, f"a number from {low:g} to {high:g}{u}")
-    if low is not None and (x < low or (low_open and x == low)):
-        raise ParameterError(where, value, f"a number {'>' if low_open else '>='} {low:g}{u}")
-    return x
-
-
-def _section(obj, table: dict, where: str, limits: dict):
-    if not isinstance(table, dict):
-        raise ParameterError(where, table, "a table of key = value")
-    known = {f.name: f for f in fields(obj)}
-    changes = {}
-    for key, value in table.items():
-        if key not in known or key not in limits:
-            raise ParameterError(
-                f"{where}.{key}", value, "one of " + ", ".join(k for k in limits if k in known)
-            )
-        changes[key] = _check(f"{where}.{key}", key, value, getattr(obj, key), limits[key])
-    return replace(obj, **changes)
+def _tables(data: dict) -> dict:
+    """``{section name: table}`` from parsed TOML, the ``[heads.*]`` tables flattened."""
+    if not isinstance(data, dict):
+        raise ParameterError("scene", data, "a table of sections")
+    top = {name.split(".")[0] for name in schema.SECTION}
+    out = {}
+    for key, table in data.items():
+        if key not in top:
+            raise ParameterError(f"[{key}]", table, "a section among " + ", ".join(sorted(top)))
+        if key == "heads":
+            if not isinstance(table, dict):
+                raise ParameterError("heads", table, "the tables heads.lateral and heads.normal")
+            for sub, t in table.items():
+                if f"heads.{sub}" not in schema.SECTION:
+                    raise ParameterError(f"heads.{sub}", t, "heads.lateral or heads.normal")
+                out[f"heads.{sub}"] = t
+        else:
+            out[key] = table
+    return out
 
 
 def from_dict(data: dict, name: str = "scene") -> Scene:
-    """Validate nested scene data (as parsed from TOML)."""
-    sections = {
-        "contact", "operating", "springs", "heads", "daq", "piezo", "loop", "stage", "approach",
-        "calibration", "integration",
-    }  # fmt: skip
-    for key in data:
-        if key not in sections:
-            raise ParameterError(f"[{key}]", data[key], "a section among " + ", ".join(sorted(sections)))
-    contact_over = dict(data.get("contact", {}))
-    if "k_l" in contact_over:
+    """Validate nested scene data (as parsed from TOML); every value checked by the schema."""
+    tables = _tables(data)
+    contact_table = tables.get("contact", {})
+    if isinstance(contact_table, dict) and "k_l" in contact_table:
         raise ParameterError(
-            "contact.k_l", contact_over["k_l"], "k_l in [springs] (the unit's lateral spring)"
+            "contact.k_l", contact_table["k_l"], "k_l in [springs] (the unit's lateral spring)"
         )
-    for key, value in contact_over.items():
-        if key not in MODEL_FIELDS:
-            raise ParameterError(f"contact.{key}", value, "one of " + ", ".join(MODEL_FIELDS))
-        contact_over[key] = MODEL_FIELDS[key].check(value)
-    op = dict(data.get("operating", {}))
-    for key in op:
-        if key not in ("normal_force", "drive_speed"):
-            raise ParameterError(f"operating.{key}", op[key], "normal_force or drive_speed")
-    fn = OPERATING_FIELDS["normal_force"].check(op.get("normal_force", 7.2e-3))
-    vs = _check("operating.drive_speed", "drive_speed", op.get("drive_speed", 28e-6), 1.0, (0.0, 1e-2, "m/s"))
-    springs = _section(LeafSprings(), data.get("springs", {}), "springs", LIMITS["springs"])
-    heads = data.get("heads", {})
-    for key in heads:
-        if key not in ("lateral", "normal"):
-            raise ParameterError(f"heads.{key}", heads[key], "heads.lateral or heads.normal")
-    lat = _section(FocusErrorHead(), heads.get("lateral", {}), "heads.lateral", LIMITS["heads"])
-    nor = _section(FocusErrorHead(), heads.get("normal", {}), "heads.normal", LIMITS["heads"])
-    daq = _section(Acquisition(), data.get("daq", {}), "daq", LIMITS["daq"])
-    pz = _section(Piezo(), data.get("piezo", {}), "piezo", LIMITS["piezo"])
-    loop_table = dict(data.get("loop", {}))
-    loop = _section(FeedbackLoop(output_high=pz.range), loop_table, "loop", LIMITS["loop"])
+    v = {s: schema.validate_section(s, tables.get(s, {})) for s in schema.SECTION}
+    pz = replace(Piezo(), **v["piezo"])
+    # the loop's output limit follows the piezo's range unless the scene sets it
+    loop = replace(FeedbackLoop(output_high=pz.range), **v["loop"])
     if loop.output_high > pz.range or loop.output_low >= loop.output_high:
         raise ParameterError(
             "loop.output_high",
             loop.output_high,
             f"above output_low and at most the piezo range {pz.range:g} m",
         )
-    stage = _section(Stage(), data.get("stage", {}), "stage", LIMITS["stage"])
-    inst = Instrument(
-        springs=springs, lateral_head=lat, normal_head=nor, daq=daq, piezo=pz, loop=loop, stage=stage
-    )
-    inst = _section(inst, data.get("approach", {}), "approach", LIMITS["approach"])
-    if not (inst.approach_start < inst.surface_at < pz.range):
+    approach = replace(Approach(), **v["approach"])
+    if not (approach.approach_start < approach.surface_at < pz.range):
         raise ParameterError(
             "approach.surface_at",
-            inst.surface_at,
+            approach.surface_at,
             f"within the piezo range (0, {pz.range:g}) m, above approach_start",
         )
-    cal = dict(data.get("calibration", {}))
-    seed = cal.pop("seed", 0)
-    seed = _check("calibration.seed", "seed", seed, 0, LIMITS["calibration"]["seed"])
-    tol = _section(Tolerances(), cal, "calibration", LIMITS["calibration"])
-    integ = data.get("integration", {})
-    rtol = 1e-5
-    for key, value in integ.items():
-        if key != "rtol":
-            raise ParameterError(f"integration.{key}", value, "rtol")
-        rtol = _check("integration.rtol", key, value, 1.0, LIMITS["integration"]["rtol"])
-    contact = Parameters(**contact_over).with_(k_l=springs.k_l)
+    springs = replace(LeafSprings(), **v["springs"])
+    inst = Instrument(
+        springs=springs,
+        lateral_head=replace(FocusErrorHead(), **v["heads.lateral"]),
+        normal_head=replace(FocusErrorHead(), **v["heads.normal"]),
+        daq=replace(Acquisition(), **v["daq"]),
+        piezo=pz,
+        loop=loop,
+        stage=replace(Stage(), **v["stage"]),
+        approach=approach,
+    )
+    cal = dict(v["calibration"])
+    seed = cal.pop("seed", schema.VALUES["calibration.seed"].default)
+    operating = replace(schema.OperatingPoint(), **v["operating"])
+    integration = replace(schema.Integration(), **v["integration"])
     return Scene(
-        name=name, contact=contact, normal_force=fn, drive_speed=vs, nominal=inst, tolerances=tol, seed=seed,
-        rtol=rtol,
-    )  # fmt: skip
+        name=name,
+        contact=Parameters(**v["contact"]).with_(k_l=springs.k_l),
+        normal_force=operating.normal_force,
+        drive_speed=operating.drive_speed,
+        nominal=inst,
+        tolerances=replace(Tolerances(), **cal),
+        seed=seed,
+        rtol=integration.rtol,
+    )
 
 
 def load(spec: str = "table1") -> Scene:
@@ -270,4 +183,26 @@ def load(spec: str = "table1") -> Scene:
     return from_dict(data, name)
 
 
-__all__ = ["Scene", "load", "from_dict", "BUILTIN", "LIMITS"]
+def with_overrides(sc: Scene, assignments) -> Scene:
+    """The scene with ``section.key=value`` assignments (``--set``), each checked by the schema."""
+    data = sc.as_dict()
+    name = data.pop("name")
+    for text in assignments:
+        path, sep, raw = text.partition("=")
+        path = path.strip()
+        if not sep or path not in schema.VALUES:
+            if path.startswith("contact.k_l"):
+                raise ParameterError(path, raw, "springs.k_l (the unit's lateral spring)")
+            raise ParameterError(
+                path or text, raw, "SECTION.KEY=VALUE with SECTION.KEY one of " + ", ".join(schema.VALUES)
+            )
+        val = schema.VALUES[path].check(raw, text=True)
+        section, key = schema.VALUES[path].section, schema.VALUES[path].key
+        node = data
+        for part in section.split("."):
+            node = node[part]
+        node[key] = val
+    return from_dict(data, name)
+
+
+__all__ = ["Scene", "load", "from_dict", "with_overrides", "BUILTIN"]

@@ -113,7 +113,7 @@ def test_adc_quantises_and_flags_over_range():
 def test_piezo_step_response_is_the_damped_oscillator():
     pz = piezo.Piezo(slew_rate=1e3, damping=0.4, resonance=1e3)
     dt = 1e-5
-    pv = pz.vector(dt)
+    pv = pz.pack(dt)
     st = np.zeros(piezo.N_PIEZO)
     piezo.piezo_settle(st, 10e-6)
     u = np.array([piezo.piezo_step(st, 20e-6, pv)[0] for _ in range(2000)])
@@ -128,7 +128,7 @@ def test_piezo_step_response_is_the_damped_oscillator():
 def test_piezo_slew_limit_and_end_stops():
     pz = piezo.Piezo(slew_rate=1e-3)
     dt = 1e-4
-    pv = pz.vector(dt)
+    pv = pz.pack(dt)
     st = np.zeros(piezo.N_PIEZO)
     piezo.piezo_settle(st, 10e-6)
     u = [piezo.piezo_step(st, 90e-6, pv)[0] for _ in range(20)]
@@ -141,7 +141,7 @@ def test_piezo_slew_limit_and_end_stops():
 def test_piezo_creep_and_hysteresis_when_asked():
     dt = 1e-3
     pz = piezo.Piezo(creep=0.05, creep_time=1.0, slew_rate=1.0)
-    pv = pz.vector(dt)
+    pv = pz.pack(dt)
     st = np.zeros(piezo.N_PIEZO)
     piezo.piezo_settle(st, 10e-6)
     u = np.array([piezo.piezo_step(st, 20e-6, pv)[0] for _ in range(5000)])
@@ -149,7 +149,7 @@ def test_piezo_creep_and_hysteresis_when_asked():
     assert u[50] == pytest.approx(20e-6 - 0.05 * 10e-6 * math.exp(-0.05), rel=2e-3)
     assert u[-1] == pytest.approx(20e-6, rel=1e-3)
     ph = piezo.Piezo(hysteresis=2e-6, hysteresis_weight=0.5, slew_rate=1.0, damping=1.0)  # no overshoot
-    pv = ph.vector(dt)
+    pv = ph.pack(dt)
     st = np.zeros(piezo.N_PIEZO)
     piezo.piezo_settle(st, 10e-6)
     up = [piezo.piezo_step(st, 20e-6, pv)[0] for _ in range(200)][-1]
@@ -161,21 +161,24 @@ def test_piezo_creep_and_hysteresis_when_asked():
 def test_pi_is_proportional_plus_integral():
     st = np.zeros(controller.N_CONTROLLER)
     gain, ti, dt = 1e-4, 2e-3, 1e-4
-    outs = [controller.pi_step(st, 1e-3, gain, ti, dt, -1.0, 1.0) for _ in range(10)]
+    cp = controller.FeedbackLoop(gain=gain, integral_time=ti, output_low=-1.0, output_high=1.0).pack(0.0)
+    outs = [controller.pi_step(st, 1e-3, cp, dt)[0] for _ in range(10)]
     k = np.arange(1, 11)
     np.testing.assert_allclose(outs, gain * (1e-3 + 1e-3 * k * dt / ti))
 
 
 def test_anti_windup_and_bumpless_transfer():
     st = np.zeros(controller.N_CONTROLLER)
+    cp = controller.FeedbackLoop(gain=1e-4, integral_time=1e-3, output_low=0.0, output_high=50e-6).pack(0.0)
     for _ in range(10_000):
-        out = controller.pi_step(st, 1.0, 1e-4, 1e-3, 1e-4, 0.0, 50e-6)
-    assert out == 50e-6 and st[controller.C_SATURATED] == 1.0
+        out, limited = controller.pi_step(st, 1.0, cp, 1e-4)
+    assert out == 50e-6 and limited
     # the error reverses: the output leaves the limit at once (no wound-up integral to unwind)
-    out = controller.pi_step(st, -0.1, 1e-4, 1e-3, 1e-4, 0.0, 50e-6)
+    out, limited = controller.pi_step(st, -0.1, cp, 1e-4)
     assert out < 50e-6
     controller.pi_bumpless(st, 0.02, 33e-6, 1e-4)
-    assert controller.pi_step(st, 0.02, 1e-4, 1e-3, 0.0, 0.0, 1.0) == pytest.approx(33e-6)
+    wide = controller.FeedbackLoop(gain=1e-4, integral_time=1e-3, output_low=0.0, output_high=1.0).pack(0.0)
+    assert controller.pi_step(st, 0.02, wide, 0.0)[0] == pytest.approx(33e-6)
 
 
 # -- stage ----------------------------------------------------------------------------------

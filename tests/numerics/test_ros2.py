@@ -41,7 +41,7 @@ def run_ros2(k, y, T, rtol, n_out=11):
     t_out = np.linspace(0, T, n_out)
     yo = np.empty((n_out, 3))
     st = np.zeros(4, np.int64)
-    status, h, ko = ros2.ros2_integrate(
+    status, h, ko, _ = ros2.ros2_integrate(
         SPRUNG, y, 0.0, T, t_out, 0, yo, k, rtol, np.array([1e-6, 28e-6, 4.5e-7]) * rtol, 3, 1e-7, T,
         10**7, st, *ros2.workspace(5, 3),
     )  # fmt: skip
@@ -93,7 +93,7 @@ def test_ros2_is_second_order_with_a_moving_piezo():
         y = y0.copy()
         yo = np.empty((1, 3))
         st = np.zeros(4, np.int64)
-        status, _, _ = ros2.ros2_integrate(
+        status, _, _, _ = ros2.ros2_integrate(
             SPRUNG, y, 0.0, T, np.array([T]), 0, yo, k, 1e3, np.full(3, 1e3), 3, T / n, T / n, 10**6, st,
             *ros2.workspace(5, 3),
         )  # fmt: skip
@@ -133,10 +133,10 @@ def test_scalar_sprung_stepper_is_the_generic_one():
     for i in range(20000):  # 2 s of ticks, through slips
         t = i * dt
         t_sub[:] = t + dt * np.arange(1, 5) / 4
-        st, ha, _ = ros2.ros2_integrate(
+        st, ha, _, _ = ros2.ros2_integrate(
             SPRUNG, a, t, t + dt, t_sub, 0, ya, k, rtol, atol * rtol, 3, ha, dt, 10**6, sa, *ws
         )
-        st2, hb, _ = sprung_ros2.sprung_ros2(
+        st2, hb, _, _ = sprung_ros2.sprung_ros2(
             b, t, t + dt, t_sub, yb, k, rtol, atol * rtol, hb, dt, 10**6, sb, wc
         )
         assert st == 0 and st2 == 0

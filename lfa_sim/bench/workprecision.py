@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from .numerics.reference import radau_reference
-from .physics import material, stability
-from .physics.parameters import Parameters, kernel_vector
-from .trajectory import initial_state, simulate, state_scales
+from ..numerics.reference import radau_reference
+from ..physics import material, stability
+from ..physics.parameters import Parameters, kernel_vector
+from ..trajectory import initial_state, simulate, state_scales
 
 ERRORS = (1e-3, 1e-5, 1e-7)
 TARGET = 100.0  # the speed-up asked for at each error
@@ -253,7 +253,7 @@ def run(quick=False, progress=print):
 
 
 def plot(result, path):
-    from .plots import _plt
+    from ..plots import _plt
 
     plt = _plt()
     scenes_ = sorted({r["scene"] for r in result["runs"]})
@@ -277,178 +277,4 @@ def plot(result, path):
     return path
 
 
-def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
-    """The instrument against the wall clock: ``duration`` s of a scene, timed per ``chunk``.
-
-    Returns the median real-time factor over the chunks (noise and the
-    finite-bandwidth loop on, as the scene says), and the memory held at the
-    start and the end of the run (resident set size and Python allocations).
-    """
-    import resource
-    import tracemalloc
-
-    from . import scenes
-    from .engine import E_SAMPLES
-
-    sc = scenes.load(scene_name)
-    eng = sc.engine()
-    compile_s = eng.warm_up()
-    rate = eng.sample_rate
-    n_chunks = max(1, int(round(duration / chunk)))
-    factors = []
-    tracemalloc.start()
-    mem = []
-    for i in range(n_chunks):
-        t = time.perf_counter()
-        for _ in range(int(round(chunk))):
-            eng.advance(int(round(rate)))
-        factors.append(chunk / (time.perf_counter() - t))
-        mem.append(tracemalloc.get_traced_memory()[0])
-        if i % 10 == 9 or i == n_chunks - 1:
-            progress(f"  {(i + 1) * chunk:.0f} s simulated: {np.median(factors):.0f}x real time")
-    tracemalloc.stop()
-    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {
-        "scene": scene_name,
-        "simulated_seconds": n_chunks * chunk,
-        "realtime_factor_median": float(np.median(factors)),
-        "realtime_factor_min": float(np.min(factors)),
-        "realtime_factor_max": float(np.max(factors)),
-        "python_memory_first_chunk_bytes": int(mem[0]),
-        "python_memory_last_chunk_bytes": int(mem[-1]),
-        "max_rss_bytes": int(rss_kb) * 1024,
-        "compile_seconds": compile_s,
-        "steps_per_sample": float(eng.stats[0]) / max(1.0, float(eng.es[E_SAMPLES])),
-    }
-
-
-def interface(seconds=600.0, scene_name="fig6", progress=print):
-    """The served instrument under load, at real time: ``seconds`` of streaming.
-
-    Three subscribers that keep up and one throttled to a third of the block
-    rate; a client pinging the command socket meanwhile.  Reports the round
-    trip's percentiles, every subscriber's gap count from the sequence numbers
-    (checked against the blocks it did receive), and the server's CPU use.
-    """
-    import multiprocessing
-    import socket
-    import subprocess
-    import sys
-
-    from lfa_driver import LFA
-
-    def free_port():
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-        s.close()
-        return port
-
-    p1, p2 = free_port(), free_port()
-    cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", scene_name, "--bind", f"tcp://127.0.0.1:{p1}"]
-    cmd += ["--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    endpoint = f"tcp://127.0.0.1:{p1}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with LFA(endpoint, timeout=1.0, retries=0) as lfa:
-                    info = lfa.identify()
-                break
-            except Exception:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-
-        def cpu_seconds():
-            with open(f"/proc/{proc.pid}/stat") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
-            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-        # subscribers in their own processes: in threads they would share the GIL with the
-        # pinging client and inflate the round trips this measures
-        ctx_mp = multiprocessing.get_context("spawn")
-        stop = ctx_mp.Event()
-        queue = ctx_mp.Queue()
-        results = {}
-
-        block_wall = 0.1
-        jobs = [(f"subscriber {i + 1}", 0.0) for i in range(3)] + [("throttled", 3 * block_wall)]
-        threads = [
-            ctx_mp.Process(target=_subscriber, args=(name, delay, info["data_endpoint"], stop, queue))
-            for name, delay in jobs
-        ]
-        cpu0 = cpu_seconds()
-        t0 = time.monotonic()
-        for th in threads:
-            th.start()
-        rtts = []
-        with LFA(endpoint, timeout=5.0) as lfa:
-            with lfa.control():
-                lfa.do("home_stage")
-                lfa.approach(normal_force=7.2e-3, timeout=120)
-                lfa.set_drive_speed(10e-6)  # stick-slip, and 10 minutes stay within the 10 mm travel
-                lfa.start()
-                next_report = t0 + 60
-                while time.monotonic() - t0 < seconds:
-                    t = time.perf_counter()
-                    lfa.request("ping")
-                    rtts.append(time.perf_counter() - t)
-                    time.sleep(0.01)
-                    if time.monotonic() > next_report:
-                        progress(f"  {time.monotonic() - t0:.0f} s streamed")
-                        next_report += 60
-                state = lfa.read("state")
-                if state != "sliding":
-                    raise RuntimeError(
-                        f"the instrument left sliding during the bench: {state}, {lfa.read('fault')}"
-                    )
-                lfa.stop()
-        wall = time.monotonic() - t0
-        cpu = cpu_seconds() - cpu0
-        stop.set()
-        for _ in threads:
-            name, res = queue.get(timeout=60)
-            results[name] = res
-        for th in threads:
-            th.join(10)
-    finally:
-        proc.terminate()
-        proc.wait(10)
-    r = np.array(rtts) * 1e3
-    return {
-        "seconds": wall,
-        "round_trip_ms": {
-            "p50": float(np.percentile(r, 50)),
-            "p99": float(np.percentile(r, 99)),
-            "n": int(r.size),
-        },
-        "subscribers": results,
-        "server_cpu_fraction": cpu / wall,
-    }
-
-
-def _subscriber(name, delay, endpoint, stop, queue):
-    """One subscriber of the interface bench (a process of its own): counts its gaps."""
-    import lfa_protocol as P
-    import zmq
-
-    sub = zmq.Context.instance().socket(zmq.SUB)
-    sub.setsockopt(zmq.LINGER, 0)
-    sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)
-    sub.connect(endpoint)
-    seqs = []
-    while not stop.is_set():
-        if not sub.poll(200):
-            continue
-        seqs.append(P.decode_block(sub.recv_multipart()[1])["seq"])
-        if delay:
-            time.sleep(delay)
-    sub.close(linger=0)
-    s = np.array(seqs)
-    gaps = int(np.sum(np.diff(s) - 1)) if s.size > 1 else 0
-    span = int(s[-1] - s[0] + 1) if s.size else 0
-    queue.put(
-        (name, {"received": int(s.size), "gaps": gaps, "span": span, "consistent": span == s.size + gaps})
-    )
+__all__ = ["run", "plot", "scenes", "reference", "error_of", "user_rhs_factory", "ERRORS", "TARGET"]

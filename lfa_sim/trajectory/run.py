@@ -1,43 +1,31 @@
-"""Trajectories of the contact: choose a tier, integrate, check the energy balance.
+"""Trajectories on the sample grid: a run advanced block by block, and ``simulate``.
 
 ``simulate`` is the one entry point: it builds the kernel parameters, plans
 the cheapest tier whose dropped effects stay below the error target (see
-:func:`plan`), runs the compiled integrator on the 10 kHz output grid, and
-reports the relative residual of the energy balance of Eqs. (2)-(3).
+:func:`~lfa_sim.trajectory.plan.plan`), runs the compiled integrator on the
+10 kHz output grid, and reports the relative residual of the energy balance of
+Eqs. (2)-(3).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-from .errors import ParameterError, SolverError
-from .numerics import dopri, hybrid, kernels, radau, rodas
-from .physics import material, stability, steady
-from .physics.contact import friction_area
-from .physics.parameters import I_FN, I_VS, Parameters, kernel_vector
+from ..errors import ParameterError, SolverError
+from ..numerics import dopri, hybrid, kernels, radau, rodas, toolbox
+from ..physics import material
+from ..physics.parameters import I_FN, I_VS, Parameters, kernel_vector
+from .analysis import relative_difference
+from .plan import MODELS, _facts, initial_state, plan, state_scales
 
-MODELS = ("auto", "full", "reduced", "quasistatic")
 #: integrators of the inertial tiers: Radau IIA (order 5, the default) or RODAS4
 STIFF_METHODS = ("radau", "rodas")
 #: depth (m) from which a tip at the surface lands again when F_n turns positive
 LANDING_SEED = 1e-12
-
-
-@dataclass
-class Plan:
-    """The tier chosen for a scene, and the estimated error of each effect dropped."""
-
-    model: str
-    law: str
-    error_target: float
-    dropped: dict = field(default_factory=dict)  # effect -> estimated relative error
-    reasons: list = field(default_factory=list)
-    stable: bool = True  # steady sliding linearly stable at the operating point
 
 
 class Trajectory:
@@ -86,137 +74,6 @@ class Trajectory:
     @cached_property
     def lateral_force(self) -> np.ndarray:
         return -self._k_l * self._y[:, 0]
-
-
-def _inertia_time(p: Parameters, depth):
-    """Relaxation time of the sliding speed, ``m L / (eta (A_rx + c A_rz))`` (s)."""
-    return p.m * p.L / (p.eta * friction_area(np.maximum(depth, 1e-300), p.R, p.c))
-
-
-@dataclass(frozen=True)
-class _Facts:
-    """What the plan, the start and the error scales need from steady sliding."""
-
-    depth: float  # m
-    spring_extension: float  # m
-    slow_eigenvalue: complex  # 1/s, the one with the largest real part
-    stable: bool
-
-
-def _facts(p: Parameters, normal_force, drive_speed) -> _Facts:
-    st = steady.steady_state(p, normal_force, drive_speed)
-    lam = np.linalg.eigvals(stability.steady_jacobian(p, normal_force, drive_speed))
-    slow = complex(lam[np.argmax(lam.real)])
-    return _Facts(
-        depth=float(st.penetration_depth),
-        spring_extension=float(st.spring_extension),
-        slow_eigenvalue=slow,
-        stable=bool(stability.is_stable(p, normal_force, drive_speed)),
-    )
-
-
-def plan(
-    p: Parameters,
-    normal_force,
-    drive_speed,
-    duration,
-    error_target=1e-4,
-    model="auto",
-    sample_rate=10e3,
-    facts: _Facts | None = None,
-) -> Plan:
-    """Pick the cheapest tier whose neglected effects stay below ``error_target``.
-
-    Estimates (relative errors of the output on the sample grid):
-
-    * **normal inertia** (full -> reduced): the feedback loop carries it; the
-      paper's Eq. (26) is the reduced tier, so it is never an error against
-      the paper's model (0).
-    * **tangential inertia** (reduced -> quasistatic): the speed relaxes on
-      ``tau = m L / (eta A)``; with ``A`` at the shallowest depth that occurs,
-      the quasistatic tier lags by ``tau`` in every fast phase.  Steady
-      sliding (linearly stable): the error is ``tau |lambda_slow|`` of the
-      transient.  Stick-slip: not estimated a priori (``None``); the slip
-      phases decide it, and :func:`simulate` measures it on the run.
-    * **regularisation** (arctan -> exact Bingham): ``v_c`` against the
-      slowest speed, ``(4/pi^2) v_c / v_min``.
-    """
-    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
-    pl = Plan(model=model, law="arctan", error_target=error_target, stable=fa.stable)
-    lam0 = fa.slow_eigenvalue
-    if fa.stable:
-        tau = float(_inertia_time(p, fa.depth))
-        inertia = min(1.0, tau * abs(lam0))
-        v_min = drive_speed
-        pl.reasons.append(f"steady sliding is linearly stable: the transient decays at {-lam0.real:.3g} 1/s")
-    else:
-        # Stick-slip: how much the inertia shifts each slip is not known before
-        # the run; ``simulate`` measures it against a reduced run (None here).
-        inertia = None
-        v_min = 0.0
-        if lam0.imag != 0.0:
-            period = 2 * math.pi / abs(lam0.imag)
-            pl.reasons.append(
-                f"steady sliding is unstable: it grows at {lam0.real:.3g} 1/s with a period near "
-                f"{period:.3g} s (stick-slip expected)"
-            )
-        else:
-            pl.reasons.append(
-                f"steady sliding is unstable: it diverges at {lam0.real:.3g} 1/s without oscillating "
-                "(a relaxation oscillation expected)"
-            )
-    # None: the slowest speed of a stick-slip cycle is not known before the run
-    regular = (4 / math.pi**2) * p.crossover_speed / v_min if v_min > 0 else None
-    if model == "auto":
-        if inertia is not None and inertia <= error_target:
-            pl.model = "quasistatic"
-            pl.law = "bingham"
-            pl.dropped = {
-                "normal inertia": 0.0,
-                "tangential inertia": inertia,
-                "regularisation (exact Bingham used)": 0.0,
-            }
-        else:
-            pl.model = "reduced"
-            pl.dropped = {"normal inertia": 0.0}
-            if inertia is not None:
-                pl.reasons.append(f"tangential inertia would cost ~{inertia:.2g} > target {error_target:g}")
-    else:
-        pl.law = "bingham" if model == "quasistatic" else "arctan"
-        if model == "quasistatic":
-            pl.dropped = {"normal inertia": 0.0, "tangential inertia": inertia}
-        elif model == "reduced":
-            pl.dropped = {"normal inertia": 0.0}
-    if pl.law == "arctan":
-        pl.dropped["exact Bingham stick (arctan, v_c)"] = regular
-    return pl
-
-
-def state_scales(p: Parameters, normal_force, drive_speed, facts: _Facts | None = None) -> dict:
-    """Typical sizes of the state variables, from steady sliding, for error control.
-
-    ``x1``: spring extension (m), ``v``: speed (m/s), ``z``: depth (m).
-    """
-    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
-    return {
-        "x1": max(abs(fa.spring_extension), 1e-12),
-        "v": drive_speed,
-        "z": max(fa.depth, float(p.z0)),
-    }
-
-
-def initial_state(
-    p: Parameters, normal_force, drive_speed, start="steady", perturbation=0.01, facts: _Facts | None = None
-):
-    """``(x1, x2, z, z_dot)``: steady sliding with the spring stretched by ``perturbation``,
-    or ``start="rest"``: spring relaxed, tip at rest at the steady depth."""
-    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
-    z = fa.depth
-    if start == "steady":
-        return np.array([fa.spring_extension * (1 + perturbation), 0.0, z, 0.0])
-    if start == "rest":
-        return np.array([0.0, -drive_speed, z, 0.0])
-    raise ParameterError("start", start, "'steady' or 'rest'")
 
 
 class Run:
@@ -271,18 +128,21 @@ class Run:
             kernels.QUASISTATIC: [sc["x1"], sc["z"]],
         }[self.tier]
         self.atol = np.array(scales) * self.rtol
-        self.stats = np.zeros(rodas.N_STATS, dtype=np.int64)
+        self.stats = np.zeros(toolbox.N_STATS, dtype=np.int64)
         self.max_steps = max_steps
         if method not in STIFF_METHODS:
             raise ParameterError("method", method, "one of " + ", ".join(STIFF_METHODS))
         self.method = "dopri5" if self.tier == kernels.QUASISTATIC else method
         # the reduced tier with the arctan law switches to the slow manifold in stick
         self.hybrid = self.tier == kernels.REDUCED and self.plan.law == "arctan" and method == "radau"
-        self.phase = hybrid.INERTIAL
-        self.yq = np.zeros(4)
-        self.hq = 1e-6
+        # what the integrators carry across blocks: the stick/slip mode and the hybrid's phase,
+        # the manifold state with its step size, and the step size
+        self.carry = np.zeros(toolbox.N_CARRY, np.int64)
+        self.carry[toolbox.CARRY_MODE] = kernels.MODE_AUTO
+        self.carry[toolbox.CARRY_PHASE] = hybrid.INERTIAL
+        self.yq = np.zeros(hybrid.N_YQ)
+        self.yq[hybrid.YQ_H] = 1e-6
         self.h = 1e-6 if self.tier == kernels.QUASISTATIC else 1e-7
-        self.mode = kernels.MODE_AUTO
         self.samples = 0  # index of the last sample delivered; sample 0 is the start
         self.e0 = kernels.mechanical_energy(self.tier, self.y, self.k)
         self.seconds = 0.0  # integrator wall time (s)
@@ -321,12 +181,12 @@ class Run:
                 "(model 'reduced' or 'full')",
             )
         self.k[I_FN] = value
-        self.mode = kernels.MODE_AUTO
+        self.carry[toolbox.CARRY_MODE] = kernels.MODE_AUTO
         iz = 1 if self.tier == kernels.QUASISTATIC else 2
         if self.tier != kernels.FULL and value > 0.0 and self.y[iz] <= LANDING_SEED:
             self.y[iz] = LANDING_SEED
             if self.hybrid:
-                self.phase = hybrid.INERTIAL
+                self.carry[toolbox.CARRY_PHASE] = hybrid.INERTIAL
             self.h = min(self.h, 1e-9)
 
     def set_drive_speed(self, value):
@@ -337,7 +197,7 @@ class Run:
         if self.tier != kernels.QUASISTATIC:
             self.y[1] += self.k[I_VS] - value
         self.k[I_VS] = value
-        self.mode = kernels.MODE_AUTO
+        self.carry[toolbox.CARRY_MODE] = kernels.MODE_AUTO
 
     # -- integration -------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -383,31 +243,32 @@ class Run:
         if t1 > t0:
             hmax = t1 - t0
             if self.tier == kernels.QUASISTATIC:
-                status, self.h, k_out, self.mode, _ = dopri.dopri_integrate(
+                r = dopri.dopri_integrate(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
-                    self.h, hmax, self.max_steps, self.stats, self.mode,
+                    self.h, hmax, self.max_steps, self.stats, self.carry,
                 )  # fmt: skip
             elif self.hybrid:
-                status, self.h, self.hq, k_out, self.phase = hybrid.reduced_hybrid(
+                r = hybrid.reduced_hybrid(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
-                    self.max_steps, self.stats, self.phase, hybrid.TAU_SWITCH, self.yq, self.hq, ext,
+                    self.max_steps, self.stats, self.carry, hybrid.TAU_SWITCH, self.yq, ext,
                 )  # fmt: skip
                 scanned = True
             elif self.method == "radau":
-                status, self.h, k_out, _ = radau.radau_integrate(
+                r = radau.radau_integrate(
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats, ext,
                 )  # fmt: skip
                 scanned = True
             else:
-                status, self.h, k_out = rodas.rodas_integrate(
+                r = rodas.rodas_integrate(
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats,
                 )  # fmt: skip
-            if status != rodas.OK or k_out != y_out.shape[0]:
+            status, self.h, k_out = r.status, r.h, r.k_out
+            if status != toolbox.OK or k_out != y_out.shape[0]:
                 raise SolverError(
                     f"{self.plan.model} integration failed at t = {t0:.6g}..{t1:.6g} s, "
-                    f"rtol {self.rtol:g}: {rodas.STATUS_TEXT.get(status, 'incomplete output')}"
+                    f"rtol {self.rtol:g}: {toolbox.STATUS_TEXT.get(status, 'incomplete output')}"
                 )
         self.seconds += time.perf_counter() - tick
         self.samples = last
@@ -512,12 +373,6 @@ def simulate(
     return chosen
 
 
-def relative_difference(a, b) -> float:
-    """Largest ``|a - b|`` relative to the range of ``b`` (1e-3 of its size if ``b`` is flat)."""
-    scale = max(float(np.ptp(b)), 1e-3 * float(np.max(np.abs(b))), 1e-300)
-    return float(np.max(np.abs(a - b)) / scale)
-
-
 def _simulate_tier(
     p, normal_force, drive_speed, duration, sample_rate, model, rtol, error_target, *, start,
     perturbation, y0, max_steps, method,
@@ -532,7 +387,7 @@ def _simulate_tier(
     if run.tier == kernels.QUASISTATIC:
         speeds = kernels.quasistatic_speeds(y_out[:, 0], y_out[:, 1], run.k)
         run.slowest_speed = float(np.min(np.abs(speeds)))
-    from .scene import domain_warnings
+    from ..schema import domain_warnings
 
     pl = run.plan
     if pl.law == "arctan":
@@ -547,32 +402,4 @@ def _simulate_tier(
     )  # fmt: skip
 
 
-def analyse(tr: Trajectory) -> dict:
-    """Regime and limit-cycle numbers over the second half of a run."""
-    n = tr.time.size
-    half = slice(n // 2, None)
-    fl = tr.lateral_force[half]
-    z = tr.penetration_depth[half]
-    t = tr.time[half]
-    q = fl.size // 2
-    amp3 = float(np.ptp(fl[:q])) if q > 1 else 0.0
-    amp4 = float(np.ptp(fl[q:])) if q > 1 else 0.0
-    mean = float(np.mean(np.abs(fl))) or 1e-300
-    sustained = amp4 > 1e-6 * mean and amp4 >= 0.98 * amp3
-    period = None
-    if sustained:
-        m = 0.5 * (fl.max() + fl.min())
-        up = np.nonzero((fl[:-1] < m) & (fl[1:] >= m))[0]
-        if up.size >= 2:
-            # linear interpolation of the crossing times
-            tc = t[up] + (m - fl[up]) / (fl[up + 1] - fl[up]) * (t[up + 1] - t[up])
-            period = float(np.median(np.diff(tc)))
-    return {
-        "regime": "stick-slip" if sustained else "steady",
-        "period_s": period,
-        "lateral_force_min_N": float(fl.min()),
-        "lateral_force_max_N": float(fl.max()),
-        "depth_min_m": float(z.min()),
-        "depth_max_m": float(z.max()),
-        "amplitude_growth": (amp4 / amp3) if amp3 > 0 else None,
-    }
+__all__ = ["Run", "Trajectory", "simulate", "STIFF_METHODS"]

@@ -1,0 +1,119 @@
+"""The benchmarks: ``bench work-precision``, ``bench realtime``, ``bench interface``."""
+
+from __future__ import annotations
+
+from .common import Parser, add_json, emit, log_for, positive
+
+
+def cmd_bench_realtime(args) -> int:
+    from .. import bench
+
+    duration = positive("--duration", args.duration, "s")
+    log = log_for(args)
+    res = bench.realtime(args.scene, duration, min(60.0, duration), progress=log)
+    lines = [
+        f"scene {res['scene']}: {res['simulated_seconds']:.0f} s simulated (noise and the finite loop on)",
+        f"  real-time factor: median {res['realtime_factor_median']:.0f}x "
+        f"(range {res['realtime_factor_min']:.0f}-{res['realtime_factor_max']:.0f}x over 60 s chunks)",
+        f"  Python memory held: {res['python_memory_first_chunk_bytes'] / 1e6:.2f} MB after the first chunk, "
+        f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
+        f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
+    ]
+    emit(args, res, "\n".join(lines))
+    return 0
+
+
+def cmd_bench_interface(args) -> int:
+    from .. import bench
+
+    seconds = positive("--seconds", args.seconds, "s")
+    log = log_for(args)
+    res = bench.interface(seconds, args.scene, progress=log)
+    rt = res["round_trip_ms"]
+    lines = [
+        f"{res['seconds']:.0f} s of 10 kHz streaming at real time, scene {args.scene}",
+        f"  command round trip while streaming: p50 {rt['p50']:.2f} ms, p99 {rt['p99']:.2f} ms "
+        f"({rt['n']} pings)",
+    ]
+    for name, v in res["subscribers"].items():
+        ok = "consistent" if v["consistent"] else "INCONSISTENT"
+        lines.append(f"  {name:<13} received {v['received']:>6} blocks, gaps {v['gaps']:>6} ({ok})")
+    lines.append(f"  server CPU: {100 * res['server_cpu_fraction']:.1f}% of one core")
+    emit(args, res, "\n".join(lines))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .. import bench
+
+    log = log_for(args)
+    result = bench.run(quick=args.quick, progress=log)
+    if args.plot:
+        bench.plot(result, args.plot)
+    lines = [
+        f"work-precision ({'quick' if args.quick else 'full'}); "
+        f"compile time {result['compile_seconds']:.1f} s "
+        "(excluded)",
+        f"{'scene':<22} {'error':>6} {'lfa-sim (s)':>12} {'scipy (s)':>10} {'speed-up':>9} {'bound':>7}",
+    ]
+    for scene_name, per in result["per_scene"].items():
+        for err, v in per.items():
+            fmt = lambda x: "-" if x is None else f"{x:.4f}"  # noqa: E731
+            times = lambda x: "-" if x is None else f"{x:.0f}x"  # noqa: E731
+            lines.append(
+                f"{scene_name:<22} {err:>6} {fmt(v['lfa_sim_s']):>12} {fmt(v['scipy_s']):>10} "
+                f"{times(v['speedup']):>9} {times(v['bound']):>7}"
+            )
+    summary = lambda d: ", ".join(f"{k}: {'-' if v is None else f'{v:.0f}x'}" for k, v in d.items())  # noqa: E731
+    floor = max(result["output_floor_s"].values())
+    lines += [
+        f"bound: scipy's time over {floor * 1e3:.2f} ms, the time to write the output alone",
+        "smallest speed-up over the scenes: " + summary(result["speedup_at_error"]),
+        f"smallest where the bound leaves room for {result['target']:.0f}x: "
+        + summary(result["speedup_at_error_where_reachable"]),
+    ]
+    if args.plot:
+        lines.append(f"wrote {args.plot}")
+    payload = {k: v for k, v in result.items() if args.json or k != "runs"}
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def register(sub) -> None:
+    """The benchmarks' parsers."""
+    bp = sub.add_parser(
+        "bench", help="benchmarks", description="Benchmarks, measured side by side in one run."
+    )
+    bsub = bp.add_subparsers(dest="bench", metavar="BENCH", parser_class=Parser, required=True)
+    wp = bsub.add_parser(
+        "work-precision",
+        help="time against error, lfa-sim tiers against scipy solve_ivp",
+        description="Time against error on the paper's scenes: every lfa-sim tier against "
+        "scipy's Radau, BDF and LSODA on Eq. (26) with a numpy right-hand side.",
+    )
+    wp.add_argument("--quick", action="store_true", help="short runs, fewer scenes (under a minute)")
+    wp.add_argument("--plot", metavar="PNG", help="write the work-precision diagram")
+    add_json(wp)
+    wp.set_defaults(func=cmd_bench)
+    rt = bsub.add_parser(
+        "realtime",
+        help="the instrument against the wall clock, and its memory over a long run",
+        description="Run a scene (default fig6: noise and the finite-bandwidth loop on) for --duration "
+        "simulated seconds on one core; print the median real-time factor over 60 s chunks and the "
+        "memory held at the start and the end.",
+    )
+    rt.add_argument("--scene", default="fig6", help="scene name or TOML file (default fig6)")
+    rt.add_argument("--duration", default="3600", metavar="S", help="simulated seconds (default 3600)")
+    add_json(rt)
+    rt.set_defaults(func=cmd_bench_realtime)
+    bi = bsub.add_parser(
+        "interface",
+        help="the served instrument under load: round trips, subscribers' gaps, server CPU",
+        description="Serve a scene at real time; three subscribers keep up and one is throttled; a client "
+        "pings meanwhile. Prints the round-trip percentiles, every subscriber's gap count (checked "
+        "against the blocks it received) and the server's CPU use.",
+    )
+    bi.add_argument("--scene", default="fig6", help="scene (default fig6)")
+    bi.add_argument("--seconds", default="600", metavar="S", help="streaming time (default 600)")
+    add_json(bi)
+    bi.set_defaults(func=cmd_bench_interface)

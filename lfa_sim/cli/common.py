@@ -1,0 +1,145 @@
+"""What every command family shares: the parser that fails in one line, output, number parsing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .. import schema
+from ..errors import ParameterError, UsageError
+
+EXIT_USAGE = 2
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other bad input
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def emit(args, payload, text: str) -> None:
+    """``payload`` as JSON with ``--json``, else the text for a person."""
+    if getattr(args, "json", False):
+        print(json.dumps(payload, indent=2, allow_nan=False, default=json_default))
+    else:
+        print(text)
+
+
+def json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def log_for(args):
+    """Progress lines on stderr, or nothing with ``--json``."""
+    if getattr(args, "json", False):
+        return lambda msg: None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+
+def number_list(text: str, name: str) -> list[float]:
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if item:
+            out.append(schema.model_value(name, item))
+    if not out:
+        raise ParameterError(name, text, "a comma-separated list of numbers")
+    return out
+
+
+def value_range(text: str | None, name: str, default: tuple[float, float]) -> tuple[float, float]:
+    if text is None:
+        return default
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise ParameterError(name, text, "LOW:HIGH, e.g. 1e-7:1e-3")
+    lo_v, hi_v = schema.model_value(name, lo), schema.model_value(name, hi)
+    if not lo_v < hi_v:
+        raise ParameterError(name, text, "LOW < HIGH")
+    return lo_v, hi_v
+
+
+def positive(name: str, text, units: str, high: float | None = None) -> float:
+    """A command-line number ``> 0`` (and at most ``high``), in ``units``."""
+    expected = (
+        f"a finite number > 0 {units}".rstrip() if high is None else f"a number > 0 and <= {high:g} {units}"
+    )
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        raise ParameterError(name, text, expected) from None
+    if not (x > 0 and np.isfinite(x)) or (high is not None and x > high):
+        raise ParameterError(name, text, expected)
+    return x
+
+
+def model_overrides(assignments) -> dict:
+    """``--set NAME=VALUE`` of the physics commands: Table I's parameters only."""
+    out = {}
+    for text in assignments or []:
+        name, value = schema.parse_assignment(text, schema.MODEL)
+        out[name] = value
+    return out
+
+
+def model_params(args):
+    return schema.model_parameters(model_overrides(args.set))
+
+
+def operating_help(name: str) -> str:
+    """``--normal-force``'s help, from the schema: what it is, its range, its default."""
+    v = schema.OPERATING[name]
+    q = v.quantity
+    return f"{q.help}; {q.expected()} (default {v.default:g})"
+
+
+def add_model_set(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="change a model parameter from Table I, SI units; repeatable (names: "
+        + ", ".join(f"{k} ({v.quantity.units})" for k, v in schema.MODEL.items())
+        + ")",
+    )
+    if json_flag:
+        add_json(p)
+
+
+def add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+
+def progress_bar(total: float, enabled: bool, unit: str = "s", desc: str = "simulating"):
+    """A tqdm bar on stderr, or None (tqdm missing, or not wanted)."""
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, leave=False)
+
+
+__all__ = [
+    "EXIT_USAGE",
+    "Parser",
+    "emit",
+    "json_default",
+    "log_for",
+    "number_list",
+    "value_range",
+    "positive",
+    "model_overrides",
+    "model_params",
+    "operating_help",
+    "add_model_set",
+    "add_json",
+    "progress_bar",
+]

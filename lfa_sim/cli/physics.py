@@ -1,0 +1,241 @@
+"""The physics commands: ``steady``, ``stability-boundary``, ``stability-map``, ``figures``."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from .. import schema
+from ..errors import ParameterError
+from ..writers import write_map_csv
+from .common import (
+    add_json,
+    add_model_set,
+    emit,
+    model_params,
+    number_list,
+    operating_help,
+    value_range,
+)
+
+
+def cmd_steady(args) -> int:
+    from ..physics import stability, steady
+
+    p = model_params(args)
+    fn = schema.model_value("normal_force", args.normal_force)
+    vs = schema.model_value("drive_speed", args.drive_speed)
+    st = steady.steady_state(p, fn, vs)
+    lam = stability.eigenvalues(p, fn, vs)
+    stable = bool(stability.is_stable(p, fn, vs))
+    depth = float(st.penetration_depth)
+    warnings = schema.domain_warnings(p, depth)
+    payload = {
+        "normal_force_N": fn,
+        "drive_speed_m_s": vs,
+        "penetration_depth_m": depth,
+        "minimum_depth_z0_m": float(p.z0),
+        "friction_force_N": float(st.friction_force),
+        "spring_extension_m": float(st.spring_extension),
+        "dF_dv_N_s_per_m": float(st.dF_dv),
+        "regime": "velocity-weakening" if st.dF_dv < 0 else "velocity-strengthening",
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
+        "eigenvalue_units": "1/s",
+        "stable": stable,
+        "in_domain": not warnings,
+        "warnings": warnings,
+        "parameters": p.as_dict(),
+    }
+    lines = [
+        f"steady sliding at F_n = {fn:.4g} N, v_s = {vs:.4g} m/s",
+        f"  penetration depth   {depth:.4g} m   (z0 = {float(p.z0):.3g} m)",
+        f"  friction force      {float(st.friction_force):.4g} N",
+        f"  dF_f/dv_s           {float(st.dF_dv):.4g} N s/m   ({payload['regime']})",
+        "  eigenvalues (1/s)   " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}i" for z in lam),
+        f"  steady sliding is   {'STABLE' if stable else 'UNSTABLE (stick-slip expected)'}",
+    ]
+    lines += [f"  warning: {w}" for w in warnings]
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def cmd_boundary(args) -> int:
+    from ..physics import stability, steady
+
+    p = model_params(args)
+    speeds = number_list(args.drive_speed, "drive_speed")
+    frange = value_range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
+    force, at_lower = stability.stability_boundary(p, speeds, frange, rtol=args.rtol)
+    rows = []
+    for v, f, low in zip(speeds, force, at_lower):
+        row = {
+            "drive_speed_m_s": v,
+            "normal_force_N": None if np.isnan(f) else float(f),
+            "at_lower_limit": bool(low),
+            "warnings": [],
+        }
+        if not np.isnan(f):
+            z = float(steady.steady_depth(p, f, v))
+            row["penetration_depth_m"] = z
+            row["warnings"] = schema.domain_warnings(p, z)
+        rows.append(row)
+    lines = [
+        f"lowest unstable F_n in {frange[0]:.3g}-{frange[1]:.3g} N (relative precision {args.rtol:g})",
+        f"  {'v_s (m/s)':>12}  {'F_n (N)':>12}",
+    ]
+    for r in rows:
+        f = r["normal_force_N"]
+        txt = "stable over the whole range" if f is None else f"{f:.7g}"
+        if r["at_lower_limit"]:
+            txt += "  (unstable already at the lower limit)"
+        if r["warnings"]:
+            txt += "  (outside the model's domain: depth)"
+        lines.append(f"  {r['drive_speed_m_s']:>12.4g}  {txt}")
+    emit(args, rows, "\n".join(lines))
+    return 0
+
+
+def _grid(text: str) -> tuple[int, int]:
+    a, sep, b = text.lower().partition("x")
+    try:
+        nv, nf = int(a), int(b) if sep else int(a)
+    except ValueError:
+        raise ParameterError("--points", text, "NVxNF, e.g. 400x300, each from 2 to 4000") from None
+    if not (2 <= nv <= 4000 and 2 <= nf <= 4000):
+        raise ParameterError("--points", text, "NVxNF, each from 2 to 4000")
+    return nv, nf
+
+
+def _parse_family(text: str | None):
+    if not text:
+        return None, [None]
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or name not in schema.MODEL:
+        raise ParameterError("--family", text, "NAME=V1,V2,... with NAME one of " + ", ".join(schema.MODEL))
+    return name, number_list(values, name)
+
+
+def cmd_map(args) -> int:
+    from ..physics import stability
+
+    base = model_params(args)
+    vrange = value_range(args.drive_speed_range, "drive_speed", (1e-8, 1e-3))
+    frange = value_range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
+    nv, nf = _grid(args.points)
+    fam_name, fam_values = _parse_family(args.family)
+    out = args.out
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".png", ".csv", ".svg", ".pdf"):
+        raise ParameterError("--out", out, "a file name ending in .png, .svg, .pdf or .csv")
+    v = np.geomspace(*vrange, nv)
+    f = np.geomspace(*frange, nf)
+    maps = []
+    t0 = time.perf_counter()
+    for val in fam_values:
+        p = base if val is None else base.with_(**{fam_name: val})
+        maps.append((val, stability.stability_map(p, v, f)))
+    elapsed = time.perf_counter() - t0
+    if ext == ".csv":
+        write_map_csv(out, fam_name, maps)
+    else:
+        from ..plots import plot_stability_map
+
+        plot_stability_map(out, base, maps, fam_name)
+    n = nv * nf * len(maps)
+    payload = {
+        "out": out,
+        "points": n,
+        "seconds": elapsed,
+        "family": fam_name,
+        "family_values": [x for x in fam_values if x is not None],
+        "unstable_fraction": [float((~m.stable).mean()) for _, m in maps],
+    }
+    text = f"wrote {out}: {n:,} points evaluated in {elapsed:.3f} s"
+    for val, m in maps:
+        label = "Table I" if val is None else f"{fam_name} = {val:g}"
+        text += f"\n  {label}: unstable on {100 * (~m.stable).mean():.1f}% of the map"
+    emit(args, payload, text)
+    return 0
+
+
+def cmd_figures(args) -> int:
+    from ..plots import paper_figures
+
+    os.makedirs(args.out, exist_ok=True)
+    written = paper_figures(args.out, which=args.only)
+    emit(args, {"written": written}, "\n".join(f"wrote {w}" for w in written))
+    return 0
+
+
+def register(sub) -> None:
+    """The physics commands' parsers."""
+    s = sub.add_parser(
+        "steady",
+        help="steady sliding and its linear stability at one operating point",
+        description="Steady sliding (Eqs. 27-29) and the eigenvalues of the Jacobian of "
+        "Eq. (26) at one operating point.",
+    )
+    s.add_argument("--normal-force", default=7.2e-3, metavar="N", help=operating_help("normal_force"))
+    s.add_argument("--drive-speed", default=28e-6, metavar="M_S", help=operating_help("drive_speed"))
+    add_model_set(s)
+    s.set_defaults(func=cmd_steady)
+
+    b = sub.add_parser(
+        "stability-boundary",
+        help="lowest unstable normal force per drive speed",
+        description="For each drive speed, the lowest F_n in the force range at which "
+        "steady sliding is linearly unstable, refined by bisection.",
+    )
+    b.add_argument(
+        "--drive-speed",
+        required=True,
+        metavar="V1,V2,...",
+        help="comma-separated drive speeds in m/s, e.g. 1e-6,1e-5,2.8e-5",
+    )
+    b.add_argument(
+        "--normal-force-range",
+        metavar="LOW:HIGH",
+        help="force range in N (default 4e-7:0.15, the LFA's range)",
+    )
+    b.add_argument("--rtol", type=float, default=1e-6, help="relative precision of F_n (default 1e-6)")
+    add_model_set(b)
+    b.set_defaults(func=cmd_boundary)
+
+    m = sub.add_parser(
+        "stability-map",
+        help="(v_s, F_n) map of linear stability, as in Fig. 8",
+        description="Evaluate linear stability on a log grid of drive speeds and normal "
+        "forces; mark where dF_f/dv_s > 0; draw boundaries for a parameter family.",
+    )
+    m.add_argument("--drive-speed-range", metavar="LOW:HIGH", help="m/s (default 1e-8:1e-3)")
+    m.add_argument("--normal-force-range", metavar="LOW:HIGH", help="N (default 4e-7:0.15)")
+    m.add_argument(
+        "--points", default="400x300", metavar="NVxNF", help="grid size, speeds x forces (default 400x300)"
+    )
+    m.add_argument(
+        "--family",
+        metavar="NAME=V1,V2,...",
+        help="draw one boundary per value of a model parameter, e.g. k_l=8,137,1000",
+    )
+    m.add_argument("--out", required=True, help="output file: .png/.svg/.pdf picture or .csv table")
+    add_model_set(m)
+    m.set_defaults(func=cmd_map)
+
+    f = sub.add_parser(
+        "figures",
+        help="regenerate the paper's figures into a folder",
+        description="Regenerate Figs. 7, 8(a-d), 9 and 10 of the paper as PNG files "
+        "(Figs. 9 and 10 integrate Eq. (26): about a second).",
+    )
+    f.add_argument("--out", default="docs", help="output folder (default docs)")
+    f.add_argument(
+        "--only",
+        nargs="+",
+        action="extend",
+        help="only these figures: fig7, fig8a-fig8d, fig9, fig10 (space-separated, repeatable)",
+    )
+    add_json(f)
+    f.set_defaults(func=cmd_figures)

@@ -1,0 +1,378 @@
+"""The engine's Python facade: the one place that builds and touches the packed arrays.
+
+The device, the calibration and the benchmarks call its named methods and
+properties; the compiled tick loop (:mod:`.ticks`) reads the arrays through
+the slots of :mod:`.layout` and of the components.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import ParameterError, SolverError
+from ..instrument.assembly import Instrument
+from ..instrument.controller import C_OUTPUT, LOOP_GAIN, LOOP_SETPOINT, LOOP_TI, N_CONTROLLER, pi_bumpless
+from ..instrument.daq import F_PIEZO, N_FILTER_STATE, biquad_settle
+from ..instrument.heads import HEAD_S, HV_NOMINAL_LATERAL, HV_NOMINAL_NORMAL, HeadNoise, pack_heads
+from ..instrument.piezo import N_PIEZO, piezo_settle
+from ..instrument.stage import N_STAGE, S_COMMAND, S_POSITION, S_SPEED
+from ..numerics import ros2
+from ..numerics.sprung_ros2 import cache as sprung_cache
+from ..numerics.toolbox import N_STATS, S_STEPS, STATUS_TEXT
+from ..physics import material, steady
+from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, Parameters, kernel_vector
+from .layout import (
+    APPROACH,
+    CHANNELS,
+    CONTACT_DETECT,
+    E_CMD,
+    E_EREF,
+    E_EXT,
+    E_FNMEAS,
+    E_H,
+    E_T,
+    LOADED,
+    MANUAL,
+    MD_AUTOSTART,
+    MD_CONTACT,
+    MD_IDEAL,
+    MD_PHASE,
+    MD_RIGID,
+    MD_SAMPLES,
+    MD_STATUS,
+    N_CH,
+    N_ENGINE,
+    N_MODES,
+    N_SETTINGS,
+    PHASE_NAMES,
+    RETRACT,
+    SLIDING,
+    ST_APPROACH_SPEED,
+    ST_C_LL,
+    ST_C_NL,
+    ST_C_NN,
+    ST_CONTACT_DETECT,
+    ST_MONITOR,
+    ST_RETRACTED,
+    ST_RTOL,
+    ST_SURFACE,
+)
+from .ticks import Settings, State, Work, ticks
+
+
+@dataclass
+class Block:
+    """``n`` consecutive samples: channel arrays, the first sample's time, a sequence number."""
+
+    seq: int
+    t0: float  # s, time of the first sample
+    sample_rate: float  # Hz
+    data: dict  # channel name -> (n,) array, plus "time"
+
+    @property
+    def n(self) -> int:
+        return self.data["time"].size
+
+
+class Engine:
+    """One instrument around one contact, advanced block by block.
+
+    ``true`` holds the instrument's actual constants, ``nominal`` the ones
+    its calibration believes; the data are computed with the nominal ones.
+    """
+
+    def __init__(
+        self,
+        contact: Parameters,
+        normal_force: float,
+        drive_speed: float,
+        nominal: Instrument | None = None,
+        true: Instrument | None = None,
+        seed: int = 0,
+        rtol: float = 1e-5,
+    ):
+        nominal = nominal or Instrument()
+        true = true or nominal
+        if not (normal_force > 0 and math.isfinite(normal_force)):
+            raise ParameterError("normal_force", normal_force, "a setpoint > 0 N")
+        self.contact = contact
+        self.nominal = nominal
+        self.true = true
+        self.drive_speed = float(drive_speed)
+        self.seed = seed
+        daq = nominal.daq
+        self.sample_rate = daq.sample_rate
+        dt = 1.0 / daq.sample_rate
+        self.dt = dt
+        rng = np.random.default_rng(seed)
+        self._noise_l = HeadNoise(true.lateral_head, daq.sample_rate, rng)
+        self._noise_n = HeadNoise(true.normal_head, daq.sample_rate, rng)
+        springs = true.springs
+        K = springs.stiffness()
+        c = springs.compliance()
+        # the contact's lateral spring is the unit's lateral stiffness
+        k = kernel_vector(contact.with_(k_l=1.0 / c[1, 1]), normal_force, 0.0, material.ARCTAN)
+        k[I_KNN], k[I_KNL], k[I_KLN], k[I_KLL] = K[0, 0], K[0, 1], K[1, 0], K[1, 1]
+        k[I_FN] = normal_force
+        st = np.zeros(N_SETTINGS)
+        st[ST_SURFACE] = true.approach.surface_at
+        st[ST_APPROACH_SPEED] = nominal.approach.approach_speed
+        st[ST_CONTACT_DETECT] = CONTACT_DETECT
+        st[ST_RTOL] = rtol
+        st[ST_MONITOR] = daq.adc_range / true.piezo.range
+        st[ST_C_NN] = c[0, 0]
+        st[ST_C_NL] = c[0, 1]
+        st[ST_C_LL] = c[1, 1]
+        e0 = true.approach.surface_at - nominal.approach.approach_start
+        st[ST_RETRACTED] = e0
+        zs = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-9)))
+        fscale = max(normal_force, 1e-6)
+        atol = np.array([fscale / k[I_KL], max(drive_speed, 1e-6), max(zs, contact.z0)]) * rtol
+        self._c = Settings(
+            k=k,
+            hv=pack_heads(true.lateral_head, true.normal_head, nominal.lateral_head, nominal.normal_head),
+            kn=nominal.springs.pack_stiffness(),
+            dq=daq.pack(),
+            pv=true.piezo.pack(dt),
+            cp=nominal.loop.pack(normal_force),
+            sp=true.stage.pack(),
+            st=st,
+            atol=atol,
+        )
+        # state
+        es = np.zeros(N_ENGINE)
+        es[E_H] = 1e-7
+        es[E_EXT] = e0
+        es[E_CMD] = e0
+        es[E_EREF] = nominal.approach.surface_at
+        md = np.zeros(N_MODES, np.int64)
+        md[MD_IDEAL] = 1 if nominal.loop.ideal else 0
+        md[MD_AUTOSTART] = 1
+        if nominal.loop.ideal:
+            md[MD_PHASE] = LOADED
+        pz = np.zeros(N_PIEZO)
+        piezo_settle(pz, e0)
+        stg = np.zeros(N_STAGE)
+        stg[S_COMMAND] = drive_speed
+        filt = np.zeros(N_FILTER_STATE)
+        biquad_settle(e0 * st[ST_MONITOR], self._c.dq, filt, F_PIEZO)
+        self._s = State(y=np.zeros(5), es=es, md=md, pz=pz, ctl=np.zeros(N_CONTROLLER), stg=stg, filt=filt)
+        q = daq.oversampling
+        # the ideal loop runs the generic ROS2 on the reduced tier; the finite loop the
+        # scalar one on the sprung tier, whose Jacobian cache is wc
+        f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate = ros2.workspace(5, 3)
+        self._w = Work(
+            stats=np.zeros(N_STATS, np.int64), wc=sprung_cache(), t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
+            sub_dx=np.zeros(q), sub_dz=np.zeros(q), sub_e=np.zeros(q),
+            f0=f0, f1=f1, k1=k1, k2=k2, u=u, ynew=ynew, ft=ft, J=J, M=M, piv=piv, jstate=jstate,
+        )  # fmt: skip
+        self.seq = 0
+        self.seconds = 0.0
+        self.warnings = true.stage.warnings(drive_speed)
+
+    # -- state -------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Instrument time of the last sample (s)."""
+        return float(self._s.es[E_T])
+
+    @property
+    def phase(self) -> str:
+        return PHASE_NAMES[int(self._s.md[MD_PHASE])]
+
+    @property
+    def in_contact(self) -> bool:
+        return bool(self._s.md[MD_CONTACT] == 1)
+
+    @property
+    def setpoint(self) -> float:
+        """The normal force the loop holds (N)."""
+        return float(self._c.cp[LOOP_SETPOINT])
+
+    @property
+    def loop_gain(self) -> float:
+        """The loop's P-gain (m/N)."""
+        return float(self._c.cp[LOOP_GAIN])
+
+    @property
+    def loop_integral_time(self) -> float:
+        """The loop's integral time (s)."""
+        return float(self._c.cp[LOOP_TI])
+
+    @property
+    def piezo_range(self) -> float:
+        """The piezo's travel (m)."""
+        return float(self.true.piezo.range)
+
+    @property
+    def piezo_monitor_gain(self) -> float:
+        """Volts of the piezo monitor per metre of extension (V/m)."""
+        return float(self._c.st[ST_MONITOR])
+
+    @property
+    def samples(self) -> int:
+        """Samples advanced since the engine was made."""
+        return int(self._s.md[MD_SAMPLES])
+
+    @property
+    def steps(self) -> int:
+        """Steps the contact stepper took (accepted and rejected)."""
+        return int(self._w.stats[S_STEPS])
+
+    @property
+    def steps_per_sample(self) -> float:
+        return self.steps / max(1, self.samples)
+
+    def set_drive_speed(self, value: float):
+        if not math.isfinite(value) or value < 0:
+            raise ParameterError("drive_speed", value, "a finite number >= 0 m/s")
+        self.drive_speed = float(value)
+        if self._s.md[MD_AUTOSTART] == 1 or int(self._s.md[MD_PHASE]) in (SLIDING, MANUAL):
+            self._s.stg[S_COMMAND] = value
+
+    def set_setpoint(self, value: float):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError("normal_force", value, "a setpoint > 0 N")
+        self._c.cp[LOOP_SETPOINT] = value
+        self._c.k[I_FN] = value
+
+    def set_piezo(self, extension: float):
+        """Drive the piezo directly to ``extension`` (m), the loop off (calibration)."""
+        rng = self.true.piezo.range
+        if not (math.isfinite(extension) and 0.0 <= extension <= rng):
+            raise ParameterError("piezo_extension", extension, f"a number from 0 to {rng:g} m")
+        self._s.es[E_CMD] = extension
+        self._s.md[MD_PHASE] = MANUAL
+
+    def drive_stage(self):
+        """Drive the stage at the drive speed from now on (in the manual phase)."""
+        self._s.stg[S_COMMAND] = self.drive_speed
+
+    # -- commands of a device (see lfa_sim.device) -------------------------------------
+    def hold(self):
+        """Stay retracted until :meth:`approach` (the device's idle state)."""
+        self._s.md[MD_AUTOSTART] = 0
+        self._s.md[MD_PHASE] = RETRACT
+        self._s.stg[S_COMMAND] = 0.0
+
+    def approach(self, setpoint: float | None = None):
+        """Bring the tip into contact until the measured F_n reaches the setpoint."""
+        if setpoint is not None:
+            self.set_setpoint(setpoint)
+        self._s.md[MD_PHASE] = APPROACH
+        self._s.es[E_FNMEAS] = min(self._s.es[E_FNMEAS], 0.0)
+
+    def start(self):
+        """Drive the stage at the drive speed (in contact)."""
+        self._s.md[MD_PHASE] = SLIDING
+        self._s.stg[S_COMMAND] = self.drive_speed
+
+    def stop(self):
+        """Stop the stage; the loop keeps holding F_n."""
+        if int(self._s.md[MD_PHASE]) in (SLIDING, MANUAL):
+            self._s.md[MD_PHASE] = LOADED
+        self._s.stg[S_COMMAND] = 0.0
+
+    def retract(self):
+        """Stop the stage and back the piezo up to where the approach started."""
+        es = self._s.es
+        self._s.stg[S_COMMAND] = 0.0
+        es[E_CMD] = max(es[E_CMD], es[E_EXT])
+        self._s.md[MD_PHASE] = RETRACT
+
+    def home_stage(self):
+        """Send the stage back to its origin (a rapid traverse, with the tip retracted)."""
+        self._s.stg[S_POSITION] = 0.0
+        self._s.stg[S_SPEED] = 0.0
+
+    @property
+    def retracted(self) -> bool:
+        s = self._s
+        return int(s.md[MD_PHASE]) == RETRACT and s.es[E_EXT] <= self._c.st[ST_RETRACTED] + 1e-9
+
+    def apply_calibration(self, lateral_sensitivity: float, normal_sensitivity: float, cross_nl: float):
+        """Compute the data with these constants from now on (what a calibration found)."""
+        for name, v in (
+            ("lateral_sensitivity", lateral_sensitivity),
+            ("normal_sensitivity", normal_sensitivity),
+        ):
+            if not (math.isfinite(v) and v > 0):
+                raise ParameterError(name, v, "a finite number > 0 V/m")
+        if not (math.isfinite(cross_nl) and 0 <= cross_nl <= 0.1):
+            raise ParameterError("cross_nl", cross_nl, "a number from 0 to 0.1")
+        springs = replace(self.nominal.springs, cross_nl=cross_nl)
+        self.nominal = replace(self.nominal, springs=springs)
+        self._c.kn[:] = springs.pack_stiffness()
+        self._c.hv[HV_NOMINAL_LATERAL + HEAD_S] = lateral_sensitivity
+        self._c.hv[HV_NOMINAL_NORMAL + HEAD_S] = normal_sensitivity
+
+    def use_reference_sample(self, rigid: bool = True):
+        """Swap the sample for a rigid reference with a lateral stop at the stage's origin."""
+        self._s.md[MD_RIGID] = 1 if rigid else 0
+        self._s.stg[S_POSITION] = 0.0
+        self._s.stg[S_SPEED] = 0.0
+
+    def set_gains(self, gain: float, integral_time: float):
+        if not (math.isfinite(gain) and gain > 0):
+            raise ParameterError("gain", gain, "a finite number > 0 m/N")
+        if not (math.isfinite(integral_time) and integral_time > 0):
+            raise ParameterError("integral_time", integral_time, "a finite number > 0 s")
+        cp, s = self._c.cp, self._s
+        out = s.ctl[C_OUTPUT]  # keep the output where it is (bumpless)
+        cp[LOOP_GAIN] = gain
+        cp[LOOP_TI] = integral_time
+        if int(s.md[MD_PHASE]) != APPROACH and s.md[MD_IDEAL] != 1:
+            pi_bumpless(s.ctl, self.setpoint - s.es[E_FNMEAS], out, gain)
+
+    # -- running -----------------------------------------------------------
+    def warm_up(self) -> float:
+        """Load (or compile) the tick loop without advancing; returns the seconds it took."""
+        tick = _time.perf_counter()
+        ticks(0, self._s, self._c, self._w, np.zeros(1), np.zeros(1), np.zeros((1, N_CH)))
+        return _time.perf_counter() - tick
+
+    def advance(self, n: int) -> Block:
+        """The next ``n`` samples."""
+        n = int(n)
+        if n < 1:
+            raise ParameterError("n", n, "a whole number of samples >= 1")
+        t0 = self.time + self.dt
+        out = np.empty((n, N_CH))
+        nl = self._noise_l.block(n)
+        nn = self._noise_n.block(n)
+        tick = _time.perf_counter()
+        done = ticks(n, self._s, self._c, self._w, nl, nn, out)
+        self.seconds += _time.perf_counter() - tick
+        if done != n:
+            code = int(self._s.md[MD_STATUS])
+            raise SolverError(
+                f"the contact integration failed at t = {self.time:.6g} s: "
+                f"{STATUS_TEXT.get(code, 'incomplete output')}"
+            )
+        data = {name: out[:, i] for i, name in enumerate(CHANNELS)}
+        data["time"] = t0 + np.arange(n) * self.dt
+        block = Block(seq=self.seq, t0=t0, sample_rate=self.sample_rate, data=data)
+        self.seq += 1
+        return block
+
+    def run(self, seconds: float, block_seconds: float = 1.0):
+        """Blocks covering ``seconds`` (s) of instrument time, ``block_seconds`` each."""
+        n_total = int(round(seconds * self.sample_rate))
+        per = max(1, int(round(block_seconds * self.sample_rate)))
+        while n_total > 0:
+            m = min(per, n_total)
+            yield self.advance(m)
+            n_total -= m
+
+
+def concatenate(blocks) -> dict:
+    """One dict of arrays from consecutive blocks."""
+    blocks = list(blocks)
+    return {key: np.concatenate([b.data[key] for b in blocks]) for key in blocks[0].data}
+
+
+__all__ = ["Engine", "Block", "concatenate"]

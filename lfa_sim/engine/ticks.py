@@ -1,0 +1,378 @@
+"""The compiled tick loop: every sample period, every component, in order.
+
+1. the feedback controller (or, before landing, the approach ramp) on the
+   *measured* normal force of the last sample;
+2. the piezo, one exact zero-order-hold step towards the command;
+3. the stage: after landing and the start delay ``t0`` it accelerates to
+   the drive speed;
+4. the contact (the sprung tier: Eq. 26 with the normal load applied through
+   the leaf springs, whose base the piezo moves), integrated over the period
+   by ROS2, with ``oversampling`` analog points inside it;
+5. the heads (S-curves with the *true* constants), the anti-alias filters,
+   the noise and the ADC;
+6. the calibrated channels, computed with the *nominal* constants, as the
+   real instrument computes them.
+
+The arrays travel in three named tuples (:data:`State`, :data:`Settings`,
+:data:`Work`) and every slot is read by its name (:mod:`.layout` and the
+components' modules).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+from numba import njit
+
+from ..instrument.controller import LOOP_GAIN, LOOP_HIGH, LOOP_SETPOINT, pi_bumpless, pi_step
+from ..instrument.daq import (
+    DQ_BITS,
+    DQ_DT,
+    DQ_OVERSAMPLING,
+    DQ_RANGE,
+    F_LATERAL,
+    F_NORMAL,
+    F_PIEZO,
+    adc,
+    biquad,
+)
+from ..instrument.heads import (
+    HEAD_OFFSET,
+    HEAD_PEAK,
+    HEAD_S,
+    HV_NOMINAL_LATERAL,
+    HV_NOMINAL_NORMAL,
+    HV_TRUE_LATERAL,
+    HV_TRUE_NORMAL,
+    NEAR_PEAK,
+    inverse_scurve,
+    scurve_and_slope,
+)
+from ..instrument.piezo import piezo_step
+from ..instrument.springs import K_LL, K_LN, K_NL, K_NN
+from ..instrument.stage import (
+    S_COMMAND,
+    S_POSITION,
+    STAGE_ACCELERATION,
+    STAGE_START_DELAY,
+    STAGE_TRAVEL,
+    stage_step,
+)
+from ..numerics import ros2
+from ..numerics.kernels import REDUCED
+from ..numerics.sprung_ros2 import WC_AGE, sprung_ros2
+from ..numerics.toolbox import OK, STEP_TOO_SMALL
+from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, I_TA, I_U0, I_UDOT, I_VS
+from .layout import (
+    APPROACH,
+    CH_DEPTH,
+    CH_FLAGS,
+    CH_LATERAL_FORCE,
+    CH_LATERAL_HEAD,
+    CH_NORMAL_FORCE,
+    CH_NORMAL_HEAD,
+    CH_PIEZO_EXTENSION,
+    CH_PIEZO_MONITOR,
+    CH_STAGE_POSITION,
+    CH_TRUE_DEPTH,
+    CH_TRUE_LATERAL_FORCE,
+    CH_TRUE_NORMAL_FORCE,
+    E_CMD,
+    E_DL,
+    E_DN,
+    E_EREF,
+    E_EXT,
+    E_FNMEAS,
+    E_H,
+    E_T,
+    E_TPHASE,
+    FLAG_ADC_LATERAL,
+    FLAG_ADC_NORMAL,
+    FLAG_LOOP_SATURATED,
+    FLAG_NO_CONTACT,
+    FLAG_PEAK_LATERAL,
+    FLAG_PEAK_NORMAL,
+    FLAG_PIEZO_STOP,
+    FLAG_STAGE_LIMIT,
+    INCOMPLETE,
+    LANDING_SEED,
+    LOADED,
+    MANUAL,
+    MD_AUTOSTART,
+    MD_CONTACT,
+    MD_IDEAL,
+    MD_PHASE,
+    MD_REFSET,
+    MD_RIGID,
+    MD_SAMPLES,
+    MD_STATUS,
+    PULL_OFF_DEPTH,
+    RETRACT,
+    SLIDING,
+    ST_APPROACH_SPEED,
+    ST_C_LL,
+    ST_C_NL,
+    ST_C_NN,
+    ST_CONTACT_DETECT,
+    ST_MONITOR,
+    ST_RETRACTED,
+    ST_RTOL,
+    ST_SURFACE,
+)
+
+#: what changes from sample to sample: the contact's state, the engine's, each component's
+State = namedtuple("State", "y es md pz ctl stg filt")
+#: what a run is set up with: the kernel vector, each component's packed settings, the engine's
+Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
+#: scratch arrays and counters: the stepper's caches and the analog points of one period
+Work = namedtuple("Work", "stats wc t_sub y_sub sub_dx sub_dz sub_e f0 f1 k1 k2 u ynew ft J M piv jstate")
+
+EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def ticks(n, s, c, w, noise_l, noise_n, out):
+    """Advance ``n`` sample periods; fill ``out[i, :]`` for samples 1..n of the block.
+
+    ``s``: :data:`State`, ``c``: :data:`Settings`, ``w``: :data:`Work`; ``noise_l`` and
+    ``noise_n``: the heads' noise (m) for each sample.  Returns the number of samples done
+    (``n`` unless the contact integration failed: then ``s.md[MD_STATUS]`` says why).
+    """
+    y, es, md, pz, ctl, stg, filt = s.y, s.es, s.md, s.pz, s.ctl, s.stg, s.filt
+    k, hv, dq, pv, cp, sp, st = c.k, c.hv, c.dq, c.pv, c.cp, c.sp, c.st
+    kn = c.kn
+    dt = dq[DQ_DT]
+    q = int(dq[DQ_OVERSAMPLING])
+    bits = dq[DQ_BITS]
+    vrange = dq[DQ_RANGE]
+    setpoint = cp[LOOP_SETPOINT]
+    ideal = md[MD_IDEAL] == 1
+    rigid = md[MD_RIGID] == 1
+    surface = st[ST_SURFACE]
+    rtol = st[ST_RTOL]
+    pmon = st[ST_MONITOR]
+    t_sub, y_sub = w.t_sub, w.y_sub
+    sub_dx, sub_dz, sub_e = w.sub_dx, w.sub_dz, w.sub_e
+    if ideal:
+        k[I_FN] = setpoint  # the reduced tier holds the loop's setpoint
+    # the true heads make the signals, the nominal ones read them
+    s_l, w_l = hv[HV_TRUE_LATERAL + HEAD_S], hv[HV_TRUE_LATERAL + HEAD_PEAK]
+    off_l = hv[HV_TRUE_LATERAL + HEAD_OFFSET]
+    s_n, w_n = hv[HV_TRUE_NORMAL + HEAD_S], hv[HV_TRUE_NORMAL + HEAD_PEAK]
+    off_n = hv[HV_TRUE_NORMAL + HEAD_OFFSET]
+    ns_l, nw_l = hv[HV_NOMINAL_LATERAL + HEAD_S], hv[HV_NOMINAL_LATERAL + HEAD_PEAK]
+    noff_l = hv[HV_NOMINAL_LATERAL + HEAD_OFFSET]
+    ns_n, nw_n = hv[HV_NOMINAL_NORMAL + HEAD_S], hv[HV_NOMINAL_NORMAL + HEAD_PEAK]
+    noff_n = hv[HV_NOMINAL_NORMAL + HEAD_OFFSET]
+    vpk_l = ns_l * nw_l * EXP_MINUS_HALF
+    vpk_n = ns_n * nw_n * EXP_MINUS_HALF
+    for i in range(n):
+        t = es[E_T]
+        phase = md[MD_PHASE]
+        flags = 0
+        # 1. approach or feedback, on the last measured normal force
+        e_old = es[E_EXT]
+        if ideal:
+            cmd = 0.0
+        elif phase == MANUAL:
+            cmd = es[E_CMD]  # the piezo is driven directly (calibration); the stage runs as told
+        elif phase == RETRACT:
+            cmd = max(es[E_CMD] - st[ST_APPROACH_SPEED] * dt, st[ST_RETRACTED])  # back up
+        elif phase == APPROACH:
+            cmd = min(es[E_CMD] + st[ST_APPROACH_SPEED] * dt, cp[LOOP_HIGH])
+            if es[E_FNMEAS] >= setpoint:
+                pi_bumpless(ctl, setpoint - es[E_FNMEAS], es[E_CMD], cp[LOOP_GAIN])
+                phase = LOADED
+                es[E_TPHASE] = t
+                cmd = es[E_CMD]
+        else:
+            cmd, limited = pi_step(ctl, setpoint - es[E_FNMEAS], cp, dt)
+            if limited:
+                flags |= FLAG_LOOP_SATURATED
+        es[E_CMD] = cmd
+        # 2. piezo
+        if ideal:
+            e_new = e_old
+            stop = False
+        else:
+            e_new, stop = piezo_step(pz, cmd, pv)
+        if stop:
+            flags |= FLAG_PIEZO_STOP
+        # 3. stage
+        if phase == LOADED and md[MD_AUTOSTART] == 1 and t - es[E_TPHASE] >= sp[STAGE_START_DELAY]:
+            phase = SLIDING
+        target = stg[S_COMMAND] if phase == SLIDING or phase == MANUAL else 0.0
+        v_old = k[I_VS]
+        v_mean, at_limit = stage_step(stg, target, sp[STAGE_ACCELERATION], dt, sp[STAGE_TRAVEL])
+        if at_limit:
+            flags |= FLAG_STAGE_LIMIT
+        # 4. contact
+        u0 = e_old - surface
+        u1 = e_new - surface
+        k[I_U0] = u0
+        k[I_UDOT] = (u1 - u0) / dt
+        k[I_TA] = t
+        k[I_VS] = v_mean
+        for j in range(q):
+            t_sub[j] = t + (j + 1) * dt / q
+        contact = md[MD_CONTACT] == 1
+        if rigid:
+            # a rigid reference sample with a lateral stop at stage position 0: no
+            # contact dynamics; pressed when u > 0, otherwise free normally (F_n = 0)
+            contact = u1 > 0.0
+        elif not contact and (ideal or u1 > 0.0):
+            contact = True  # lands: starts indenting from the surface, at rest
+            y[0] = 0.0
+            y[1] = -v_mean
+            y[2] = LANDING_SEED
+            es[E_H] = min(es[E_H], 1e-7)
+            w.jstate[ros2.J_AGE] = 1e9  # a fresh Jacobian
+            w.wc[WC_AGE] = 1e9
+        elif contact:
+            y[1] += v_old - v_mean  # the tip's speed is continuous across a change of stage speed
+        if contact and not rigid:
+            if ideal:
+                status, h, ko, _ = ros2.ros2_integrate(
+                    REDUCED, y, t, t + dt, t_sub, 0, y_sub, k, rtol, c.atol, 3, es[E_H], dt, 1000000,
+                    w.stats, w.f0, w.f1, w.k1, w.k2, w.u, w.ynew, w.ft, w.J, w.M, w.piv, w.jstate,
+                )  # fmt: skip
+            else:
+                status, h, ko, _ = sprung_ros2(
+                    y, t, t + dt, t_sub, y_sub, k, rtol, c.atol, es[E_H], dt, 1000000, w.stats, w.wc
+                )
+            es[E_H] = h
+            if status == STEP_TOO_SMALL and not ideal and y[2] < PULL_OFF_DEPTH:
+                # pulled off: the 1/z terms of Eq. (26) make the last nanometres singular;
+                # the tip leaves the surface here (what is left of the sub-samples is at it)
+                y[2] = 0.0
+                for j in range(ko, q):
+                    y_sub[j, 0] = y[0]
+                    y_sub[j, 1] = y[1]
+                    y_sub[j, 2] = 0.0
+                status = OK
+                ko = q
+                es[E_H] = 1e-7
+            if status != OK or ko != q:
+                md[MD_STATUS] = status if status != OK else INCOMPLETE
+                return i
+            if y[2] <= 0.0 and not ideal:
+                contact = False  # pulled off: the depth reached the surface
+        md[MD_CONTACT] = 1 if contact else 0
+        if not contact:
+            flags |= FLAG_NO_CONTACT
+        x_b = stg[S_POSITION]
+        # 5. heads through the anti-alias filters (true constants), at the analog points
+        vl = 0.0
+        vn = 0.0
+        vp = 0.0
+        dzl = 0.0
+        dxl = 0.0
+        z_last = 0.0
+        e_last = e_new
+        for j in range(q):
+            th = (j + 1.0) / q
+            e_j = e_old + th * (e_new - e_old)
+            if rigid:
+                dx = x_b - (1.0 - th) * v_mean * dt  # the stage against the stop
+                if e_j - surface > 0.0:
+                    dz = e_j - surface
+                else:
+                    dz = st[ST_C_NL] * dx / st[ST_C_LL]  # F_n = 0: dz = c_nl F_l, F_l = dx / c_l
+                z = 0.0
+            elif contact:
+                x1 = y_sub[j, 0]
+                z = y_sub[j, 2]
+                if ideal:
+                    fl = -k[I_KL] * x1
+                    dz = st[ST_C_NN] * setpoint + st[ST_C_NL] * fl  # compliance rows of Eq. (18)
+                    e_j = surface + z + dz
+                    dx = -x1
+                else:
+                    dz = e_j - surface - z
+                    dx = -x1
+            else:
+                z = min(e_j - surface, 0.0)
+                dz = 0.0
+                dx = 0.0
+            sub_dx[j] = dx + off_l
+            sub_dz[j] = dz + off_n
+            sub_e[j] = e_j
+            dzl = dz
+            dxl = dx
+            z_last = z
+            e_last = e_j
+        # the S-curves at the period's end, and to first order about it inside the
+        # period (the deflection moves at most a fraction of a um in 100 us: the
+        # second-order term is below 1e-3 of that, far below the noise)
+        vl_end, sl = scurve_and_slope(sub_dx[q - 1], s_l, w_l)
+        vn_end, sn = scurve_and_slope(sub_dz[q - 1], s_n, w_n)
+        for j in range(q):
+            vl = biquad(vl_end + sl * (sub_dx[j] - sub_dx[q - 1]), dq, filt, F_LATERAL)
+            vn = biquad(vn_end + sn * (sub_dz[j] - sub_dz[q - 1]), dq, filt, F_NORMAL)
+            vp = biquad(sub_e[j] * pmon, dq, filt, F_PIEZO)
+        if ideal:
+            es[E_EXT] = e_last
+        else:
+            es[E_EXT] = e_new
+        # noise (m, converted at the head's slope) and the ADC
+        vl, over_l = adc(vl + s_l * noise_l[i], bits, vrange)
+        vn, over_n = adc(vn + s_n * noise_n[i], bits, vrange)
+        vp, _ = adc(vp, bits, vrange)
+        if over_l:
+            flags |= FLAG_ADC_LATERAL
+        if over_n:
+            flags |= FLAG_ADC_NORMAL
+        if abs(vl) >= NEAR_PEAK * vpk_l:
+            flags |= FLAG_PEAK_LATERAL
+        if abs(vn) >= NEAR_PEAK * vpk_n:
+            flags |= FLAG_PEAK_NORMAL
+        # 6. calibrated channels (nominal constants)
+        d_l = inverse_scurve(vl, ns_l, nw_l, es[E_DL] + noff_l) - noff_l
+        d_n = inverse_scurve(vn, ns_n, nw_n, es[E_DN] + noff_n) - noff_n
+        es[E_DL] = d_l
+        es[E_DN] = d_n
+        fn_meas = kn[K_NN] * d_n + kn[K_NL] * d_l
+        fl_meas = kn[K_LN] * d_n + kn[K_LL] * d_l
+        e_mon = vp / pmon
+        es[E_FNMEAS] = fn_meas
+        if md[MD_REFSET] == 0 and fn_meas > st[ST_CONTACT_DETECT] * setpoint:
+            # first contact, as the instrument sees it: the depth channel's zero
+            es[E_EREF] = e_mon - d_n
+            md[MD_REFSET] = 1
+        # truth
+        if rigid:
+            if contact:
+                fn_true = k[I_KNN] * dzl + k[I_KNL] * dxl
+                fl_true = k[I_KLN] * dzl + k[I_KLL] * dxl
+            else:
+                fn_true = 0.0
+                fl_true = dxl / st[ST_C_LL]
+        elif contact and not ideal:
+            fn_true = k[I_KNN] * dzl + k[I_KNL] * dxl
+            fl_true = k[I_KLN] * dzl + k[I_KLL] * dxl
+        elif contact:
+            fn_true = setpoint
+            fl_true = k[I_KL] * dxl
+        else:
+            fn_true = 0.0
+            fl_true = 0.0
+        out[i, CH_LATERAL_HEAD] = vl
+        out[i, CH_NORMAL_HEAD] = vn
+        out[i, CH_PIEZO_MONITOR] = vp
+        out[i, CH_LATERAL_FORCE] = fl_meas
+        out[i, CH_NORMAL_FORCE] = fn_meas
+        out[i, CH_DEPTH] = e_mon - es[E_EREF] - d_n
+        out[i, CH_PIEZO_EXTENSION] = e_last
+        out[i, CH_STAGE_POSITION] = stg[S_POSITION]
+        out[i, CH_TRUE_LATERAL_FORCE] = fl_true
+        out[i, CH_TRUE_NORMAL_FORCE] = fn_true
+        out[i, CH_TRUE_DEPTH] = z_last
+        out[i, CH_FLAGS] = flags
+        es[E_T] = t + dt
+        md[MD_PHASE] = phase
+        md[MD_SAMPLES] += 1
+    return n
+
+
+__all__ = ["ticks", "State", "Settings", "Work"]
