@@ -2,10 +2,13 @@
 
 numba's on-disk cache checks only the file that defines a function, not the
 files it calls into: edit ``material.py`` and a cached integrator in
-``numerics/`` would keep the old stress law compiled in.  So every compiled
-module shares one cache folder named by a digest of all the kernel sources
-(``physics/`` and ``numerics/``); a changed source gets a fresh folder and
-a stale kernel can never be loaded.  An explicit ``NUMBA_CACHE_DIR`` wins.
+``numerics/`` would keep the old stress law compiled in; edit
+``instrument/piezo.py`` and the engine's tick loop would keep the old piezo.
+So every compiled module shares one cache folder named by a digest of all
+the compiled sources (:data:`ROOMS`: ``physics/``, ``numerics/``,
+``instrument/`` and ``engine/``; a test holds that no compiled code lives
+elsewhere); a changed source gets a fresh folder and a stale kernel can never
+be loaded.  An explicit ``NUMBA_CACHE_DIR`` wins.
 """
 
 from __future__ import annotations
@@ -15,17 +18,18 @@ import os
 import sys
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
-_ROOMS = ("physics", "numerics")
+#: the folders holding compiled code: their sources key the cache
+ROOMS = ("physics", "numerics", "instrument", "engine")
 
 
 def sources_digest() -> str:
     h = hashlib.sha256()
-    for room in _ROOMS:
+    for room in ROOMS:
         folder = os.path.join(_HERE, room)
         for name in sorted(os.listdir(folder)):
             if name.endswith(".py"):
                 with open(os.path.join(folder, name), "rb") as fh:
-                    h.update(name.encode() + b"\0" + fh.read())
+                    h.update(f"{room}/{name}".encode() + b"\0" + fh.read())
     return h.hexdigest()[:16]
 
 

@@ -25,56 +25,120 @@ from __future__ import annotations
 import math
 import secrets
 from collections import OrderedDict, deque
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from lfa_protocol import VERSION, LFAError, Request
 
-from . import __version__, scenes
-from .engine import CHANNEL_UNITS, CHANNELS, FLAG_NO_CONTACT, FLAG_PIEZO_STOP, FLAG_STAGE_LIMIT, SLIDING
+from . import __version__, scenes, schema
+from .engine import (
+    CHANNEL_SPECS,
+    CHANNEL_UNITS,
+    CHANNELS,
+    FLAG_NAMES,
+    FLAG_NO_CONTACT,
+    FLAG_PIEZO_STOP,
+    FLAG_STAGE_LIMIT,
+    SLIDING,
+)
 from .errors import LfaSimError
+from .quantity import OutOfSchema, Quantity
 
-F_N_LIMIT = 150e-3  # N, the proven range of the instrument
+F_N_LIMIT = schema.VALUES["operating.normal_force"].quantity.high  # N, the proven range
 STATES = ("idle", "approaching", "in_contact", "sliding", "manual", "retracting", "fault")
-COMMANDS = {
-    # command: states it is allowed in
-    "approach": ("idle",),
-    "start": ("in_contact",),
-    "stop": ("sliding", "in_contact"),
-    "retract": ("approaching", "in_contact", "sliding", "manual", "retracting", "idle"),
-    "move_piezo": ("in_contact", "manual"),
-    "load_calibration": ("idle", "in_contact", "sliding", "manual"),
-    "clear_fault": ("fault",),
-    "home_stage": ("idle",),
-    "sim.reference_sample": ("idle",),
-    "sim.load_scene": ("idle", "fault"),
-    "sim.reset": STATES,
-    "sim.inject_fault": STATES,
-    "sim.time_scale": STATES,
-}
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A parameter of the device: its metadata (from the schema where it is a scene value)."""
+
+    quantity: Quantity
+    readonly: bool
+    source: str = ""  # the scene value or channel it is
+
+
+def _scene(path: str, readonly=False, help: str | None = None) -> Parameter:
+    q = schema.VALUES[path].quantity
+    return Parameter(replace(q, help=help or q.help), readonly, path)
+
+
+def _measured(channel: str) -> Parameter:
+    spec = CHANNEL_SPECS[CHANNELS.index(channel)]
+    return Parameter(Quantity(spec.units, f"{spec.help}; the last sample"), True, f"channel {channel}")
+
+
 PARAMETERS = {
-    # name: (units, low, high, readonly, description)
-    "normal_force_setpoint": ("N", 400e-9, F_N_LIMIT, False, "normal force the feedback loop holds"),
-    "drive_speed": ("m/s", 0.0, 1e-3, False, "stage speed while sliding (the real LFA: 1-40 um/s)"),
-    "loop_gain": (
-        "m/N",
-        1e-9,
-        1e-2,
-        False,
-        "P-gain of the normal-force loop: piezo extension per N of error",
-    ),
-    "loop_integral_time": ("s", 1e-5, 10.0, False, "integral time T_i of the normal-force loop"),
-    "sample_rate": ("Hz", None, None, True, "acquisition rate"),
-    "block_samples": ("1", None, None, True, "samples per published data block"),
-    "state": ("", None, None, True, "instrument state: " + ", ".join(STATES)),
-    "fault": ("", None, None, True, "the latched fault, empty if none"),
-    "time": ("s", None, None, True, "instrument time of the last sample"),
-    "normal_force": ("N", None, None, True, "measured normal force, last sample"),
-    "lateral_force": ("N", None, None, True, "measured lateral force, last sample"),
-    "depth": ("m", None, None, True, "tip depth (piezo less normal deflection), last sample"),
-    "piezo_extension": ("m", None, None, True, "piezo extension, last sample"),
-    "stage_position": ("m", None, None, True, "stage position, last sample"),
-    "piezo_range": ("m", None, None, True, "travel of the piezo"),
+    "normal_force_setpoint": _scene("operating.normal_force", help="normal force the feedback loop holds"),
+    "drive_speed": _scene("operating.drive_speed"),
+    "loop_gain": _scene("loop.gain", help="P-gain of the normal-force loop: piezo extension per N of error"),
+    "loop_integral_time": _scene("loop.integral_time", help="integral time T_i of the normal-force loop"),
+    "sample_rate": _scene("daq.sample_rate", readonly=True),
+    "block_samples": Parameter(Quantity("1", "samples per published data block", kind="int"), True),
+    "state": Parameter(Quantity("", "instrument state", kind="enum", choices=STATES), True),
+    "fault": Parameter(Quantity("", "the latched fault, empty if none", kind="str"), True),
+    "time": Parameter(Quantity("s", "instrument time of the last sample"), True),
+    "normal_force": _measured("normal_force"),
+    "lateral_force": _measured("lateral_force"),
+    "depth": _measured("depth"),
+    "piezo_extension": _measured("piezo_extension"),
+    "stage_position": _measured("stage_position"),
+    "piezo_range": _scene("piezo.range", readonly=True),
 }
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command of the device: the states it is allowed in, its arguments (name -> quantity)."""
+
+    states: tuple
+    help: str
+    args: dict = field(default_factory=dict)
+
+
+MOVING = ("approaching", "in_contact", "sliding", "manual", "retracting")
+COMMANDS = {
+    "approach": Command(
+        ("idle",), "bring the tip down until the measured F_n reaches the setpoint",
+        {"normal_force": PARAMETERS["normal_force_setpoint"].quantity},
+    ),
+    "start": Command(("in_contact",), "drive the stage at drive_speed"),
+    "stop": Command(("sliding", "in_contact"), "stop the stage; the loop keeps holding F_n"),
+    "retract": Command(MOVING + ("idle",), "stop the stage, back the piezo up to where the approach began"),
+    "move_piezo": Command(
+        ("in_contact", "manual"), "the loop off: the piezo to an extension; the stage at drive_speed",
+        {"extension": replace(PARAMETERS["piezo_range"].quantity, low=0.0, help="piezo extension")},
+    ),
+    "load_calibration": Command(
+        ("idle", "in_contact", "sliding", "manual"), "compute the data with these constants from now on",
+        {
+            "lateral_sensitivity": schema.VALUES["heads.lateral.sensitivity"].quantity,
+            "normal_sensitivity": schema.VALUES["heads.normal.sensitivity"].quantity,
+            "cross_nl": schema.VALUES["springs.cross_nl"].quantity,
+        },
+    ),
+    "clear_fault": Command(("fault",), "clear a latched fault, once the tip is retracted"),
+    "home_stage": Command(("idle",), "send the stage back to its origin"),
+    "sim.reference_sample": Command(
+        ("idle",), "a rigid reference sample with a lateral stop (calibration)",
+        {"on": Quantity("", "true: the reference sample, false: the film", kind="bool")},
+    ),
+    "sim.load_scene": Command(
+        ("idle", "fault"), "load a scene: a new session",
+        {"scene": Quantity("", "a built-in scene's name or a TOML file", kind="str", high=4096)},
+    ),
+    "sim.reset": Command(STATES, "start over with the scene: a new session"),
+    "sim.inject_fault": Command(
+        STATES, "latch a fault, as an interlock would",
+        {"text": Quantity("", "the fault's text", kind="str", high=200)},
+    ),
+    "sim.time_scale": Command(
+        STATES, "instrument seconds per wall second",
+        {"factor": Quantity("1", "a factor on real time, or 'max'", 0.0, None, low_open=True)},
+    ),
+}  # fmt: skip
+
+#: the channels of a published block (the simulator's truth stays inside)
+PUBLISHED = tuple(c for c in CHANNEL_SPECS if not c.simulated)
 DUPLICATE_MEMORY = 256  # replies remembered per device, for retried requests
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
 
@@ -137,10 +201,17 @@ class Device:
         }
 
     def describe(self) -> dict:
+        """Every parameter (units, limits, dtype, shape, description, readonly), the channels
+        of a block, the meaning of each flag bit, and the states each command is allowed in."""
         out = {}
-        for name, (units, low, high, ro, text) in PARAMETERS.items():
-            out[name] = {"units": units, "limits": [low, high], "readonly": ro, "description": text}
-        out["commands"] = {c: list(allowed) for c, allowed in COMMANDS.items()}
+        for name, par in PARAMETERS.items():
+            out[name] = {**par.quantity.metadata(), "readonly": par.readonly}
+        out["channels"] = {
+            c.name: {"units": c.units, "dtype": c.dtype, "shape": [self.block_samples], "description": c.help}
+            for c in PUBLISHED
+        }
+        out["flags"] = {str(bit): text for bit, text in FLAG_NAMES.items()}
+        out["commands"] = {c: list(cmd.states) for c, cmd in COMMANDS.items()}
         return out
 
     def read(self, name: str):
@@ -266,13 +337,10 @@ class Device:
     def change(self, name, value):
         if name not in PARAMETERS:
             raise LFAError("NoSuchParameter", f"no parameter {name!r}", "name")
-        units, low, high, ro, _ = PARAMETERS[name]
-        if ro:
+        par = PARAMETERS[name]
+        if par.readonly:
             raise LFAError("ReadOnly", f"{name} is read-only", "name")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise LFAError("WrongType", f"{name} takes a finite number ({units})", "value")
-        if not (low <= value <= high):
-            raise LFAError("RangeError", f"{name} = {value!r}: expected {low:g} to {high:g} {units}", "value")
+        value = _checked(name, par.quantity, value, "value")
         if self.fault:
             raise LFAError("Fault", f"latched fault: {self.fault}; clear it first", "name")
         e = self.engine
@@ -289,69 +357,70 @@ class Device:
     def do(self, command, args):
         if command not in COMMANDS:
             raise LFAError("NoSuchCommand", f"no command {command!r}: one of {', '.join(COMMANDS)}", "name")
-        if self.state not in COMMANDS[command]:
+        if self.state not in COMMANDS[command].states:
             raise LFAError("IsBusy", f"{command} is not allowed while {self.state}", "name")
-        e = self.engine
-        if command == "approach":
-            fn = args.get("normal_force", e.setpoint)
-            if isinstance(fn, bool) or not isinstance(fn, (int, float)) or not (400e-9 <= fn <= F_N_LIMIT):
-                raise LFAError(
-                    "RangeError", f"normal_force = {fn!r}: expected 4e-07 to 0.15 N", "normal_force"
-                )
-            e.approach(float(fn))
-        elif command == "start":
-            e.start()
-        elif command == "stop":
-            e.stop()
-        elif command == "retract":
-            e.retract()
-        elif command == "move_piezo":
-            x = args.get("extension")
-            rng = e.piezo_range
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not (0.0 <= x <= rng):
-                raise LFAError("RangeError", f"extension = {x!r}: expected 0 to {rng:g} m", "extension")
-            e.set_piezo(float(x))  # the loop is off; the stage runs at drive_speed
-            e.drive_stage()
-        elif command == "load_calibration":
-            try:
-                e.apply_calibration(
-                    float(args["lateral_sensitivity"]),
-                    float(args["normal_sensitivity"]),
-                    float(args["cross_nl"]),
-                )
-            except (KeyError, TypeError, ValueError):
-                text = "load_calibration needs lateral_sensitivity, normal_sensitivity (V/m) and cross_nl"
-                raise LFAError("WrongType", text, "args") from None
-            except LfaSimError as exc:
-                raise LFAError("RangeError", str(exc), "args") from None
-        elif command == "home_stage":
-            e.home_stage()
-        elif command == "sim.reference_sample":
-            e.use_reference_sample(bool(args.get("on", True)))
-        elif command == "clear_fault":
-            if not e.retracted:
-                raise LFAError("IsBusy", "the tip is still retracting", "name")
-            self.fault = ""
-        elif command == "sim.load_scene":
-            name = args.get("scene")
-            if not isinstance(name, str):
-                raise LFAError("WrongType", "sim.load_scene needs args.scene, a scene name", "scene")
-            try:
-                self._load(name)
-            except LfaSimError as exc:
-                raise LFAError("RangeError", str(exc), "scene") from None
-        elif command == "sim.reset":
-            self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
-        elif command == "sim.inject_fault":
-            self._trip(str(args.get("text", "injected fault")))
-        elif command == "sim.time_scale":
-            f = args.get("factor")
-            if f == "max":
-                f = float("inf")
-            if isinstance(f, bool) or not isinstance(f, (int, float)) or not f > 0:
-                raise LFAError("RangeError", "sim.time_scale needs args.factor > 0 or 'max'", "factor")
-            self.time_scale = float(f)
+        getattr(self, "_do_" + command.replace(".", "_"))(args)
         return {"state": self.state}
+
+    def _arg(self, command: str, args: dict, name: str, default=None):
+        """An argument of a command, checked against its quantity (WrongType or RangeError)."""
+        value = args.get(name, default)
+        if value is None:
+            raise LFAError("WrongType", f"{command} needs args.{name}", name)
+        return _checked(name, COMMANDS[command].args[name], value, name)
+
+    def _do_approach(self, args):
+        self.engine.approach(float(self._arg("approach", args, "normal_force", self.engine.setpoint)))
+
+    def _do_start(self, args):
+        self.engine.start()
+
+    def _do_stop(self, args):
+        self.engine.stop()
+
+    def _do_retract(self, args):
+        self.engine.retract()
+
+    def _do_move_piezo(self, args):
+        x = self._arg("move_piezo", args, "extension")
+        rng = self.engine.piezo_range
+        if x > rng:
+            raise LFAError("RangeError", f"extension = {x!r}: expected 0 to {rng:g} m", "extension")
+        self.engine.set_piezo(float(x))  # the loop is off; the stage runs at drive_speed
+        self.engine.drive_stage()
+
+    def _do_load_calibration(self, args):
+        names = ("lateral_sensitivity", "normal_sensitivity", "cross_nl")
+        values = [float(self._arg("load_calibration", args, n)) for n in names]
+        self.engine.apply_calibration(*values)
+
+    def _do_home_stage(self, args):
+        self.engine.home_stage()
+
+    def _do_sim_reference_sample(self, args):
+        self.engine.use_reference_sample(self._arg("sim.reference_sample", args, "on", True))
+
+    def _do_clear_fault(self, args):
+        if not self.engine.retracted:
+            raise LFAError("IsBusy", "the tip is still retracting", "name")
+        self.fault = ""
+
+    def _do_sim_load_scene(self, args):
+        name = self._arg("sim.load_scene", args, "scene")
+        try:
+            self._load(name)
+        except LfaSimError as exc:
+            raise LFAError("RangeError", str(exc), "scene") from None
+
+    def _do_sim_reset(self, args):
+        self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
+
+    def _do_sim_inject_fault(self, args):
+        self._trip(self._arg("sim.inject_fault", args, "text", "injected fault"))
+
+    def _do_sim_time_scale(self, args):
+        f = args.get("factor")
+        self.time_scale = float("inf") if f == "max" else float(self._arg("sim.time_scale", args, "factor"))
 
     def _trip(self, text: str):
         self.fault = text
@@ -403,6 +472,20 @@ class Device:
         if missing:
             raise LFAError("RangeError", f"blocks {missing[0]}..{missing[-1]} are no longer kept", "from_seq")
         return [have[s] for s in range(a, b + 1)]
+
+
+def _checked(name: str, q: Quantity, value, field: str):
+    """``value`` as the quantity takes it, or an error reply: WrongType or RangeError."""
+    try:
+        return q.check(value)
+    except OutOfSchema as exc:
+        numeric = q.kind in ("float", "int")
+        number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        cls = "RangeError" if numeric and number else "WrongType"
+        unit = f" {q.units}" if q.units not in ("", "1") else ""
+        raise LFAError(
+            cls, f"{name} = {value!r}: expected {exc.expected}{unit if numeric else ''}", field
+        ) from None
 
 
 __all__ = ["Device", "STATES", "COMMANDS", "PARAMETERS", "SLIDING"]

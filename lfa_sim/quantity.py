@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, field
 from dataclasses import fields as dc_fields
 
-KINDS = ("float", "int", "bool", "enum")
+KINDS = ("float", "int", "bool", "enum", "str")
 
 
 class OutOfSchema(ValueError):
@@ -35,7 +35,8 @@ class Quantity:
 
     ``low``/``high`` are inclusive unless ``low_open``/``high_open``; ``None``
     means no limit on that side (only where no range exists, e.g. a seed).
-    ``kind`` is ``float``, ``int``, ``bool`` or ``enum`` (then ``choices``).
+    ``kind`` is ``float``, ``int``, ``bool``, ``enum`` (then ``choices``) or ``str``
+    (a text of at most ``high`` characters, if given).
     """
 
     units: str
@@ -56,6 +57,8 @@ class Quantity:
             return "true or false"
         if self.kind == "enum":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "str":
+            return "a text" + (f" of at most {self.high:d} characters" if self.high is not None else "")
         what = "a whole number" if self.kind == "int" else "a number"
         fmt = (lambda x: f"{x:d}") if self.kind == "int" else (lambda x: f"{x:g}")
         lo, hi = self.low, self.high
@@ -77,15 +80,24 @@ class Quantity:
         it must already be of its kind (a TOML file, a request).  Never clipped.
         """
         if self.kind == "bool":
-            if isinstance(value, bool):
-                return value
-            if text and isinstance(value, str) and value.strip().lower() in ("true", "false"):
-                return value.strip().lower() == "true"
-            raise OutOfSchema(value, self.expected())
-        if self.kind == "enum":
-            if isinstance(value, str) and value in self.choices:
-                return value
-            raise OutOfSchema(value, self.expected())
+            return self._check_bool(value, text)
+        if self.kind in ("enum", "str"):
+            ok = isinstance(value, str) and (
+                value in self.choices if self.kind == "enum" else self.high is None or len(value) <= self.high
+            )
+            if not ok:
+                raise OutOfSchema(value, self.expected())
+            return value
+        return self._check_number(value, text)
+
+    def _check_bool(self, value, text: bool) -> bool:
+        if isinstance(value, bool):
+            return value
+        if text and isinstance(value, str) and value.strip().lower() in ("true", "false"):
+            return value.strip().lower() == "true"
+        raise OutOfSchema(value, self.expected())
+
+    def _check_number(self, value, text: bool):
         if isinstance(value, bool):
             raise OutOfSchema(value, self.expected())
         if text and isinstance(value, str):
@@ -93,16 +105,14 @@ class Quantity:
                 value = int(value.strip()) if self.kind == "int" else float(value.strip())
             except ValueError:
                 raise OutOfSchema(value, self.expected()) from None
-        if self.kind == "int":
-            if not isinstance(value, int):
-                raise OutOfSchema(value, self.expected())
-            x = value
-        else:
-            if not isinstance(value, (int, float)):
-                raise OutOfSchema(value, self.expected())
-            x = float(value)
-            if not math.isfinite(x):
-                raise OutOfSchema(value, self.expected())
+        if self.kind == "int" and not isinstance(value, int):
+            raise OutOfSchema(value, self.expected())
+        if not isinstance(value, (int, float)) or (isinstance(value, float) and not math.isfinite(value)):
+            raise OutOfSchema(value, self.expected())
+        try:
+            x = value if self.kind == "int" else float(value)
+        except OverflowError:
+            raise OutOfSchema(value, self.expected()) from None
         lo, hi = self.low, self.high
         if lo is not None and (x < lo or (self.low_open and x == lo)):
             raise OutOfSchema(value, self.expected())
@@ -112,7 +122,9 @@ class Quantity:
 
     def metadata(self) -> dict:
         """Bluesky-style keys: ``units``, ``limits``, ``dtype``, ``shape``, ``description``."""
-        dtype = {"float": "number", "int": "integer", "bool": "boolean", "enum": "string"}[self.kind]
+        dtype = {"float": "number", "int": "integer", "bool": "boolean", "enum": "string", "str": "string"}[
+            self.kind
+        ]
         out = {
             "units": self.units,
             "limits": [self.low, self.high],

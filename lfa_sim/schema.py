@@ -22,13 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 
 from .errors import ParameterError
-from .instrument.assembly import Approach, Tolerances
-from .instrument.controller import FeedbackLoop
-from .instrument.daq import Acquisition
-from .instrument.heads import FocusErrorHead
-from .instrument.piezo import Piezo
-from .instrument.springs import LeafSprings
-from .instrument.stage import Stage
+from .instrument.assembly import Instrument, Tolerances
 from .physics.parameters import Parameters
 from .quantity import OutOfSchema, Quantity, quantities, quantity
 
@@ -86,25 +80,47 @@ class Section:
         return out
 
 
+#: the instrument's components under the names their scene tables have (the rest: the field's name)
+INSTRUMENT_SECTIONS = {"lateral_head": "heads.lateral", "normal_head": "heads.normal"}
+_HELP = {
+    "springs": ("springs", "the leaf-spring unit, Eq. (18)"),
+    "heads.lateral": ("heads", "focus-error head on the lateral springs"),
+    "heads.normal": ("heads", "focus-error head on the normal springs"),
+    "daq": ("DAQ", "sampling, anti-alias filters, ADC"),
+    "piezo": ("piezo", "moves the leaf-spring unit along z"),
+    "loop": ("loop", "digital PI on the measured normal force"),
+    "stage": ("stage", "the sample stage"),
+    "approach": ("approach", "where the sample is, how the tip comes down"),
+}
+
+
+def _instrument_sections() -> tuple:
+    """One section per component of :class:`Instrument`, in its order: a new component is a new
+    field of ``Instrument`` and, with it, a new table of the scene."""
+    out = []
+    for f in fields(Instrument):
+        name = INSTRUMENT_SECTIONS.get(f.name, f.name)
+        applies, text = _HELP.get(name, (name, f.type if isinstance(f.type, str) else ""))
+        out.append(Section(name, (f.default_factory,), applies, help=text))
+    return tuple(out)
+
+
 SECTIONS: tuple[Section, ...] = (
-    Section(
-        "contact", (Parameters,), "contact", exclude=("k_l",),
-        help="the film and the tip, Table I (k_l belongs to [springs])",
-    ),
-    Section("operating", (OperatingPoint,), "operating point", help="setpoint of the loop, drive speed"),
-    Section("springs", (LeafSprings,), "springs", help="the leaf-spring unit, Eq. (18)"),
-    Section("heads.lateral", (FocusErrorHead,), "heads", help="focus-error head on the lateral springs"),
-    Section("heads.normal", (FocusErrorHead,), "heads", help="focus-error head on the normal springs"),
-    Section("daq", (Acquisition,), "DAQ", help="sampling, anti-alias filters, ADC"),
-    Section("piezo", (Piezo,), "piezo", help="moves the leaf-spring unit along z"),
-    Section("loop", (FeedbackLoop,), "loop", help="digital PI on the measured normal force"),
-    Section("stage", (Stage,), "stage", help="the sample stage"),
-    Section("approach", (Approach,), "approach", help="where the sample is, how the tip comes down"),
-    Section(
-        "calibration", (Draw, Tolerances), "calibration",
-        help="the true instrument differs from the nominal one",
-    ),
-    Section("integration", (Integration,), "clock", help="integration of the contact"),
+    (
+        Section(
+            "contact", (Parameters,), "contact", exclude=("k_l",),
+            help="the film and the tip, Table I (k_l belongs to [springs])",
+        ),
+        Section("operating", (OperatingPoint,), "operating point", help="setpoint of the loop, drive speed"),
+    )
+    + _instrument_sections()
+    + (
+        Section(
+            "calibration", (Draw, Tolerances), "calibration",
+            help="the true instrument differs from the nominal one",
+        ),
+        Section("integration", (Integration,), "clock", help="integration of the contact"),
+    )
 )  # fmt: skip
 SECTION = {s.name: s for s in SECTIONS}
 

@@ -16,6 +16,7 @@ import ipaddress
 import os
 import signal
 import time
+from dataclasses import dataclass
 from urllib.parse import urlparse
 
 import lfa_protocol as P
@@ -55,11 +56,27 @@ def make_keys(folder: str, name: str) -> tuple[str, str]:
     return create_certificates(folder, name)
 
 
+@dataclass(frozen=True)
+class ServeOptions:
+    """How ``lfa-sim serve`` serves: endpoints, pacing, the lease, keys, recording."""
+
+    scene: str = "table1"
+    bind: str = "tcp://127.0.0.1:5555"
+    data_bind: str | None = None  # default: the command port + 1
+    speed: float = 1.0  # instrument seconds per wall second; inf: as fast as it runs
+    lease_time: float = 2.0  # s
+    block_seconds: float = 0.1  # s of instrument time per published block
+    server_key: str | None = None  # CurveZMQ: the server's NAME.key_secret
+    client_keys: str | None = None  # CurveZMQ: the folder of admitted public keys
+    record: str | None = None  # an HDF5 file to record every block into
+
+
 class Server:
-    def __init__(
-        self, scene="table1", bind="tcp://127.0.0.1:5555", data_bind=None, speed=1.0, lease_time=2.0,
-        block_seconds=0.1, server_key=None, client_keys=None, record=None,
-    ):  # fmt: skip
+    def __init__(self, options: ServeOptions | None = None, **kw):
+        o = options if options is not None else ServeOptions(**kw)
+        scene, bind, data_bind, speed = o.scene, o.bind, o.data_bind, o.speed
+        lease_time, block_seconds, record = o.lease_time, o.block_seconds, o.record
+        server_key, client_keys = o.server_key, o.client_keys
         if not (speed == float("inf") or speed > 0):
             raise ParameterError("--speed", speed, "realtime, a factor > 0, or max")
         self.speed = speed

@@ -138,9 +138,79 @@ def _median_time(fn, repeats):
     return float(np.median(times)), out
 
 
-def run(quick=False, progress=print):
+def scipy_time(fun, y0, dur, t_out, method, tol, atol, jac=None):
+    """``(seconds, solution)`` of scipy's ``solve_ivp``: the median of 3 runs, or one run if it
+    takes over a second."""
     from scipy.integrate import solve_ivp
 
+    kw = {"jac": jac} if jac is not None else {}
+    times = []
+    sol = None
+    while len(times) < 3:
+        t = time.perf_counter()
+        sol = solve_ivp(fun, (0, dur), y0, method=method, rtol=tol, atol=atol, t_eval=t_out, **kw)
+        times.append(time.perf_counter() - t)
+        if times[0] > 1.0:
+            break
+    return float(np.median(times)), sol
+
+
+def _lfa_sim_runs(sc, ref, tols, reps, progress):
+    """Every lfa-sim tier at every tolerance on one scene: ``(method, rtol, error, seconds)``."""
+    name, p, fn, vs, dur, y0 = sc
+    out = []
+    for model in ("reduced", "full", "quasistatic"):
+        for tol in tols:
+            try:
+                sec, tr = _median_time(
+                    lambda model=model, tol=tol: simulate(p, fn, vs, dur, model=model, rtol=tol, y0=y0), reps
+                )
+            except Exception as exc:  # a failure at a loose tolerance is a data point, not a crash
+                progress(f"  lfa-sim {model} rtol {tol:g}: failed ({exc})")
+                continue
+            out.append((f"lfa-sim {model}", tol, error_of(tr.lateral_force, tr.penetration_depth, ref), sec))
+    return out
+
+
+def _scipy_runs(sc, ref, t_out, tols, quick, progress):
+    """scipy's Radau, BDF and LSODA at every tolerance on one scene: ``(method, rtol, error, seconds)``."""
+    name, p, fn, vs, dur, y0 = sc
+    f, jac = user_rhs_factory(p, fn, vs)
+    scl = state_scales(p, fn, vs)
+    scales = np.array([scl["x1"], scl["v"], scl["z"]])
+    out = []
+    for method in ("Radau", "BDF", "LSODA"):
+        for tol in tols:
+            j = jac if method in ("Radau", "BDF") else None
+            sec, sol = scipy_time(f, y0[:3], dur, t_out, method, tol, scales * tol, j)
+            if sol.status != 0 or sol.y.shape[1] != t_out.size:
+                progress(f"  scipy {method} rtol {tol:g}: failed ({sol.message})")
+                continue
+            err = error_of(-p.k_l * sol.y[0], sol.y[2], ref)
+            out.append((f"scipy {method}", tol, err, sec))
+            progress(f"  scipy {method} rtol {tol:g}: error {err:.2e} in {sec:.2f} s")
+            if sec > (20 if quick else 300):
+                break
+    return out
+
+
+def _speedups(runs, floor) -> dict:
+    """Per error of :data:`ERRORS`: the fastest run of each side within it, their ratio, the bound."""
+    out = {}
+    for target in ERRORS:
+        ours = min((s for m, _, e, s in runs if m.startswith("lfa-sim") and e <= target), default=None)
+        theirs = min((s for m, _, e, s in runs if m.startswith("scipy") and e <= target), default=None)
+        out[error_key(target)] = {
+            "lfa_sim_s": ours,
+            "scipy_s": theirs,
+            "speedup": (theirs / ours) if ours and theirs else None,
+            # no method can beat scipy by more than this: it would still write the output
+            "bound": (theirs / floor) if theirs else None,
+        }
+    return out
+
+
+def run(quick=False, progress=print):
     t0 = time.perf_counter()
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="reduced")
     simulate(Parameters(), 7.2e-3, 28e-6, 0.01, model="quasistatic")
@@ -160,70 +230,13 @@ def run(quick=False, progress=print):
         y0 = initial_state(p, fn, vs, start=start)
         t_out = np.arange(int(round(dur * 1e4)) + 1) / 1e4
         ref = reference(p, fn, vs, dur, t_out, y0)
-        curves = {}
-        floor = output_floor(t_out.size)
-        floors[name] = floor
-        for model in ("reduced", "full", "quasistatic"):
-            for tol in lfa_tols:
-                try:
-                    sec, tr = _median_time(
-                        lambda p=p, fn=fn, vs=vs, dur=dur, model=model, tol=tol, y0=y0: simulate(
-                            p, fn, vs, dur, model=model, rtol=tol, y0=y0
-                        ),
-                        reps,
-                    )
-                except Exception as exc:  # a failure at a loose tolerance is a data point, not a crash
-                    progress(f"  lfa-sim {model} rtol {tol:g}: failed ({exc})")
-                    continue
-                err = error_of(tr.lateral_force, tr.penetration_depth, ref)
-                curves.setdefault(f"lfa-sim {model}", []).append((err, sec, tol))
-                rows.append(
-                    {"scene": name, "method": f"lfa-sim {model}", "rtol": tol, "error": err, "seconds": sec}
-                )
-        f, jac = user_rhs_factory(p, fn, vs)
-        scl = state_scales(p, fn, vs)
-        sc = np.array([scl["x1"], scl["v"], scl["z"]])
-        for method in ("Radau", "BDF", "LSODA"):
-            for tol in sp_tols:
-                kw = {"jac": jac} if method in ("Radau", "BDF") else {}
-                times = []
-                while len(times) < 3:  # the median of 3 runs, or the one run if it takes over 1 s
-                    t = time.perf_counter()
-                    sol = solve_ivp(
-                        f, (0, dur), y0[:3], method=method, rtol=tol, atol=sc * tol, t_eval=t_out, **kw
-                    )
-                    times.append(time.perf_counter() - t)
-                    if times[0] > 1.0:
-                        break
-                sec = float(np.median(times))
-                if sol.status != 0 or sol.y.shape[1] != t_out.size:
-                    progress(f"  scipy {method} rtol {tol:g}: failed ({sol.message})")
-                    continue
-                err = error_of(-p.k_l * sol.y[0], sol.y[2], ref)
-                curves.setdefault(f"scipy {method}", []).append((err, sec, tol))
-                rows.append(
-                    {"scene": name, "method": f"scipy {method}", "rtol": tol, "error": err, "seconds": sec}
-                )
-                progress(f"  scipy {method} rtol {tol:g}: error {err:.2e} in {sec:.2f} s")
-                if sec > (20 if quick else 300):
-                    break
-        summary[name] = {}
-        for target in ERRORS:
-
-            def best(prefix, curves=curves, target=target):
-                c = [
-                    s for m, pts in curves.items() if m.startswith(prefix) for (e, s, _) in pts if e <= target
-                ]
-                return min(c) if c else None
-
-            ours, theirs = best("lfa-sim"), best("scipy")
-            summary[name][error_key(target)] = {
-                "lfa_sim_s": ours,
-                "scipy_s": theirs,
-                "speedup": (theirs / ours) if ours and theirs else None,
-                # no method can beat scipy by more than this: it would still write the output
-                "bound": (theirs / floor) if theirs else None,
-            }
+        floors[name] = output_floor(t_out.size)
+        sc = (name, p, fn, vs, dur, y0)
+        runs = _lfa_sim_runs(sc, ref, lfa_tols, reps, progress) + _scipy_runs(
+            sc, ref, t_out, sp_tols, quick, progress
+        )
+        rows += [{"scene": name, "method": m, "rtol": t, "error": e, "seconds": s} for m, t, e, s in runs]
+        summary[name] = _speedups(runs, floors[name])
         progress(
             f"  {name}: "
             + ", ".join(

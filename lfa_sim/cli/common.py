@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import ParameterError, UsageError
+from ..writers import json_default
 
 EXIT_USAGE = 2
 
@@ -25,14 +26,6 @@ def emit(args, payload, text: str) -> None:
         print(json.dumps(payload, indent=2, allow_nan=False, default=json_default))
     else:
         print(text)
-
-
-def json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 def log_for(args):

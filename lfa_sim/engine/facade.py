@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -115,7 +115,8 @@ class Engine:
         K = springs.stiffness()
         c = springs.compliance()
         # the contact's lateral spring is the unit's lateral stiffness
-        k = kernel_vector(contact.with_(k_l=1.0 / c[1, 1]), normal_force, 0.0, material.ARCTAN)
+        law = material.law(material.law(contact.law).smooth)  # the tick loop's tier has inertia
+        k = kernel_vector(contact.with_(k_l=1.0 / c[1, 1]), normal_force, 0.0, law.code)
         k[I_KNN], k[I_KNL], k[I_KLN], k[I_KLL] = K[0, 0], K[0, 1], K[1, 0], K[1, 1]
         k[I_FN] = normal_force
         st = np.zeros(N_SETTINGS)
@@ -132,7 +133,7 @@ class Engine:
         zs = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-9)))
         fscale = max(normal_force, 1e-6)
         atol = np.array([fscale / k[I_KL], max(drive_speed, 1e-6), max(zs, contact.z0)]) * rtol
-        self._c = Settings(
+        settings = dict(
             k=k,
             hv=pack_heads(true.lateral_head, true.normal_head, nominal.lateral_head, nominal.normal_head),
             kn=nominal.springs.pack_stiffness(),
@@ -143,6 +144,7 @@ class Engine:
             st=st,
             atol=atol,
         )
+        self._c = Settings(**settings, **_components(true, Settings, settings, lambda c: c.pack(dt)))
         # state
         es = np.zeros(N_ENGINE)
         es[E_H] = 1e-7
@@ -160,7 +162,8 @@ class Engine:
         stg[S_COMMAND] = drive_speed
         filt = np.zeros(N_FILTER_STATE)
         biquad_settle(e0 * st[ST_MONITOR], self._c.dq, filt, F_PIEZO)
-        self._s = State(y=np.zeros(5), es=es, md=md, pz=pz, ctl=np.zeros(N_CONTROLLER), stg=stg, filt=filt)
+        state = dict(y=np.zeros(5), es=es, md=md, pz=pz, ctl=np.zeros(N_CONTROLLER), stg=stg, filt=filt)
+        self._s = State(**state, **_components(true, State, state, lambda c: c.new_state()))
         q = daq.oversampling
         # the ideal loop runs the generic ROS2 on the reduced tier; the finite loop the
         # scalar one on the sprung tier, whose Jacobian cache is wc
@@ -367,6 +370,17 @@ class Engine:
             m = min(per, n_total)
             yield self.advance(m)
             n_total -= m
+
+
+def _components(inst: Instrument, group, done: dict, make) -> dict:
+    """The arrays of the components packed by their own protocol: a field of ``group`` (the
+    tick loop's :data:`Settings` or :data:`State`) named as the component's field of
+    :class:`Instrument`, filled by ``make(component)`` (``pack(dt)`` or ``new_state()``)."""
+    out = {}
+    for f in fields(inst):
+        if f.name in group._fields and f.name not in done:
+            out[f.name] = make(getattr(inst, f.name))
+    return out
 
 
 def concatenate(blocks) -> dict:

@@ -132,16 +132,22 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
     return d
 
 
+# slots of the 1/f generator's state
+PINK_COUNT = 0
+PINK_SUM = 1
+
+
 @kernel
 def _pink_block(out, rows, state, normals, sigma):
     """Voss-McCartney 1/f noise added into ``out``: row ``r`` is redrawn every ``2^(r+1)``
     samples (the trailing zeros of the sample count), and the sum of the rows is ~1/f.
 
-    ``state = (sample count, running sum)``; ``normals``: one standard normal per sample.
+    ``state[PINK_COUNT]``: the samples so far, ``state[PINK_SUM]``: the running sum;
+    ``normals``: one standard normal per sample.
     """
     n_rows = rows.size
-    count = int(state[0])
-    total = state[1]
+    count = int(state[PINK_COUNT])
+    total = state[PINK_SUM]
     for i in range(out.size):
         count += 1
         k = count
@@ -153,8 +159,8 @@ def _pink_block(out, rows, state, normals, sigma):
         total += new - rows[r]
         rows[r] = new
         out[i] += total
-    state[0] = count
-    state[1] = total
+    state[PINK_COUNT] = count
+    state[PINK_SUM] = total
 
 
 class HeadNoise:
@@ -169,7 +175,8 @@ class HeadNoise:
         n_rows = max(1, int(math.ceil(math.log2(self.rate / 2.0 / 1e-3))))
         self.sigma = head.pink_noise / math.sqrt(math.log2(10.0))
         self.rows = self.sigma * rng.standard_normal(n_rows)  # start stationary
-        self.state = np.array([0.0, float(self.rows.sum())])
+        self.state = np.zeros(2)
+        self.state[PINK_SUM] = float(self.rows.sum())
         self.drift_step = head.drift / math.sqrt(self.rate)
         self.drift_level = 0.0
 

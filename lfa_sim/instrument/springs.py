@@ -50,9 +50,9 @@ class LeafSprings:
 
     def pack_stiffness(self) -> np.ndarray:
         """``K`` in the ``K_*`` slots."""
-        k = self.stiffness()
+        K = self.stiffness()
         out = np.empty(N_K)
-        out[K_NN], out[K_NL], out[K_LN], out[K_LL] = k[0, 0], k[0, 1], k[1, 0], k[1, 1]
+        out[K_NN], out[K_NL], out[K_LN], out[K_LL] = K[0, 0], K[0, 1], K[1, 0], K[1, 1]
         return out
 
     def deflections(self, normal_force, lateral_force):
@@ -65,5 +65,5 @@ class LeafSprings:
 
     def forces(self, dz, dx):
         """``(F_n, F_l)`` (N) from deflections ``(dz, dx)`` (m)."""
-        k = self.stiffness()
-        return k[0, 0] * dz + k[0, 1] * dx, k[1, 0] * dz + k[1, 1] * dx
+        K = self.stiffness()
+        return K[0, 0] * dz + K[0, 1] * dx, K[1, 0] * dz + K[1, 1] * dx

@@ -15,8 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..physics.material import ARCTAN
-from ..physics.parameters import I_LAW
+from ..physics.material import is_set_valued
 from ..physics.systems import quasistatic_speed
 from .kernels import (
     MODE_AUTO,
@@ -53,7 +52,7 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 @jit
 def initial_mode(y, p):
     """Mode of the quasistatic tier at state ``y``."""
-    if p[I_LAW] == ARCTAN:
+    if not is_set_valued(p):
         return MODE_AUTO
     if stick_margin(y, p) <= 0.0:
         return MODE_STICK
@@ -125,7 +124,7 @@ def dopri_integrate(
     C = np.empty((4, n))
     t = t0
     k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
-    if mode == MODE_AUTO and p[I_LAW] != ARCTAN:
+    if mode == MODE_AUTO and is_set_valued(p):
         mode = initial_mode(y, p)
     rhs(QUASISTATIC, mode, t, y, p, f0)
     stats[S_RHS] += 1

@@ -16,17 +16,14 @@ import numpy as np
 from numba import njit
 
 from ..physics.contact import friction_area_k, friction_area_slope_k
-from ..physics.material import stress, stress_slope
+from ..physics.material import branch_speed, stress, stress_slope, yield_stress
 from ..physics.parameters import (
-    I_ETA,
     I_KL,
     I_KLL,
     I_KLN,
     I_KNL,
     I_KNN,
-    I_L,
     I_M,
-    I_SIGMA0,
     I_TA,
     I_U0,
     I_UDOT,
@@ -53,7 +50,6 @@ REDUCED = 1
 QUASISTATIC = 2
 SPRUNG = 3  # the reduced tier loaded through the leaf springs (the instrument's)
 TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC, "sprung": SPRUNG}
-TIER_NAMES = {v: k for k, v in TIER_CODES.items()}
 SIZE = (4, 3, 2, 3)
 
 # Modes of the quasistatic tier with the Bingham law (events switch them).
@@ -81,15 +77,6 @@ def inertia_time(v, z, p):
 
 
 @jit
-def tier_size(tier):
-    if tier == FULL:
-        return 4
-    if tier == REDUCED or tier == SPRUNG:
-        return 3
-    return 2
-
-
-@jit
 def qs_speed_mode(x1, z, p, mode):
     """Quasistatic sliding speed in a given mode (the slip branches unclipped)."""
     if mode == MODE_AUTO:
@@ -97,10 +84,7 @@ def qs_speed_mode(x1, z, p, mode):
     if mode == MODE_STICK or z <= Z_FLOOR:
         return 0.0 if z > Z_FLOOR else p[I_VS]
     s = -p[I_KL] * x1 / friction_area_k(z, p)
-    visc = p[I_ETA] / p[I_L]
-    if mode == MODE_FORWARD:
-        return (s - p[I_SIGMA0]) / visc
-    return (s + p[I_SIGMA0]) / visc
+    return branch_speed(s, p, 1 if mode == MODE_FORWARD else -1)
 
 
 @jit
@@ -246,8 +230,8 @@ def mechanical_energy(tier, y, p):
 
 @jit
 def stick_margin(y, p):
-    """``|F_l| - sigma0 (A_rx + c A_rz)``: positive when Bingham stick must end (N)."""
-    return abs(p[I_KL] * y[0]) - p[I_SIGMA0] * friction_area_k(y[1], p)
+    """``|F_l| - sigma_yield (A_rx + c A_rz)``: positive when stick must end (N)."""
+    return abs(p[I_KL] * y[0]) - yield_stress(p) * friction_area_k(y[1], p)
 
 
 @jit

@@ -17,6 +17,9 @@ import numpy as np
 
 from ..quantity import quantity
 
+#: the constitutive laws a contact may choose (their kernels: lfa_sim.physics.material)
+LAW_CHOICES = ("bingham", "arctan")
+
 # Slots of the kernel parameter vector.
 I_C = 0  # ratio tau_eff / sigma_x (1)
 I_L = 1  # strain-rate length (m)
@@ -59,6 +62,9 @@ class Parameters:
     z0_factor : prefactor of Eq. (13); the paper prints 1/2 (dimensionless).
     film_thickness : thickness of the polymer film (m); a depth beyond it
         leaves the model's domain.
+    law : the constitutive law of the film, a name in ``LAW_CHOICES``
+        (Bingham, Eq. 23, by default; the tiers with inertia run its smooth
+        form, the arctan law of Eq. 24).
     crossover_speed : sliding speed ``v_c`` of the regularised Bingham law,
         Eq. (24), at which its arctan argument reaches pi/2, so that the
         yield part of the stress is ``(2/pi) arctan(pi/2) = 0.64`` of sigma0;
@@ -79,6 +85,12 @@ class Parameters:
     film_thickness: float = quantity(20e-6, "m", 1e-8, 1e-2, "thickness of the polymer film")
     crossover_speed: float = quantity(
         1e-11, "m/s", 1e-20, 1e-6, "speed at which the regularised yield stress (Eq. 24) sets in"
+    )
+    law: str = quantity(
+        "bingham",
+        "",
+        help="constitutive law of the film (the tiers with inertia run its smooth form)",
+        choices=LAW_CHOICES,
     )
 
     @property
@@ -105,7 +117,7 @@ def minimum_depth(sigma0, R, E_star, factor=0.5):
 
 def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: int) -> np.ndarray:
     """Pack scalar parameters and an operating point for the compiled kernels."""
-    v = np.empty(N_KERNEL)
+    v = np.zeros(N_KERNEL)  # the sprung tier's slots (I_KNN ..) stay 0 unless the engine sets them
     v[I_C] = p.c
     v[I_L] = p.L
     v[I_ETA] = p.eta
@@ -118,7 +130,6 @@ def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: i
     v[I_FN] = normal_force
     v[I_VC] = p.crossover_speed
     v[I_LAW] = law
-    v[I_KNN:] = 0.0
     if not np.all(np.isfinite(v)):
         raise ValueError("kernel parameters must be finite")
     return v

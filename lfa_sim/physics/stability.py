@@ -1,7 +1,8 @@
 """Linear stability of steady sliding, the Jacobian of Eq. (26), and stability maps.
 
 The printed Jacobian, Eq. (30), is scrambled; here it is derived from
-Eq. (26) with the Bingham law (Eq. 23), at the critical point of Eq. (27).
+Eq. (26) with the contact's law (Bingham's, Eq. 23, by default), at the
+critical point of Eq. (27).
 With ``J = [[0, 1, 0], [a21, a22, a23], [0, a32, a33]]`` the characteristic
 polynomial is ``l^3 + A l^2 + B l + C`` with
 
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import material
 from .parameters import Parameters
 from .steady import steady_depth, steady_state
 
@@ -33,8 +35,9 @@ def steady_jacobian(p: Parameters, normal_force, drive_speed) -> np.ndarray:
     normal_force = np.asarray(normal_force, dtype=float)
     drive_speed = np.asarray(drive_speed, dtype=float)
     z = steady_depth(p, normal_force, drive_speed)
+    law = material.law(p.law)
     rate = p.eta / p.L
-    s = p.sigma0 + rate * drive_speed
+    s = law.stress(p, drive_speed)
     root2R = np.sqrt(2.0 * p.R)
     area = (4.0 / 3.0) * root2R * z**1.5 + p.c * 2.0 * np.pi * p.R * z
     area_slope = 2.0 * root2R * np.sqrt(z) + p.c * 2.0 * np.pi * p.R
@@ -42,7 +45,7 @@ def steady_jacobian(p: Parameters, normal_force, drive_speed) -> np.ndarray:
     J = np.zeros(shape + (3, 3))
     J[..., 0, 1] = 1.0
     J[..., 1, 0] = -p.k_l / p.m
-    J[..., 1, 1] = -rate * area / p.m
+    J[..., 1, 1] = -law.slope(p, drive_speed) * area / p.m
     J[..., 1, 2] = -s * area_slope / p.m
     J[..., 2, 1] = p.z0 / z - 1.0
     J[..., 2, 2] = -drive_speed * p.z0 / z**2 - normal_force / (2.0 * np.pi * p.R * rate * z**2)

@@ -1,8 +1,10 @@
 """Steady sliding in closed form, Eqs. (27)-(29).
 
 Steady sliding is the critical point of Eq. (26) (and of Eq. 25, which has
-the same one): ``x_dot = v_s``, ``z_dot = 0``, with the Bingham law of
-Eq. (23).  Everything broadcasts over arrays of ``normal_force``,
+the same one): ``x_dot = v_s``, ``z_dot = 0``, with the contact's law
+(Bingham's, Eq. 23, by default; :data:`lfa_sim.physics.material.LAWS`).  The
+depth of Eq. (27) does not depend on the law; the friction force and its
+slope do.  Everything broadcasts over arrays of ``normal_force``,
 ``drive_speed`` and the fields of :class:`~lfa_sim.physics.parameters.Parameters`.
 """
 
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import material
 from .contact import friction_area, lateral_area, normal_area
 from .parameters import Parameters
 
@@ -26,7 +29,7 @@ class SteadyState:
     friction_force : ``F_f = -k_l x1^c`` of Eq. (28) (N).
     spring_extension : ``x1^c = -F_f / k_l`` (m).
     dF_dv : ``dF_f / dv_s`` of Eq. (29) (N s/m); negative is velocity weakening.
-    stress : ploughing stress ``sigma0 + eta v_s / L`` (Pa).
+    stress : ploughing stress ``sigma_x(v_s)`` (Pa), ``sigma0 + eta v_s / L`` for Bingham.
     """
 
     penetration_depth: np.ndarray
@@ -43,26 +46,40 @@ def steady_depth(p: Parameters, normal_force, drive_speed):
 
 
 def steady_state(p: Parameters, normal_force, drive_speed) -> SteadyState:
-    """Steady sliding at drive speed ``v_s > 0`` under normal force ``F_n``."""
+    """Steady sliding at drive speed ``v_s > 0`` under normal force ``F_n``.
+
+    ``dF_f/dv_s = sigma' A + sigma A' dz/dv_s`` with ``dz/dv_s`` from Eq. (27);
+    for the Bingham law it is Eq. (29) (:func:`dF_dv_eq29`).
+    """
     normal_force = np.asarray(normal_force, dtype=float)
     drive_speed = np.asarray(drive_speed, dtype=float)
+    law = material.law(p.law)
     z = steady_depth(p, normal_force, drive_speed)
-    s = p.sigma0 + p.eta * drive_speed / p.L
-    force = s * friction_area(z, p.R, p.c)
-    # Eq. (29), written with N/S = x3^c.
-    rate = p.eta / p.L
-    root2R = np.sqrt(2.0 * p.R)
-    dF_dv = (
-        2.0 * np.pi * p.R * p.c * p.z0 * rate
-        + 2.0 * root2R * p.z0 * rate * np.sqrt(z)
-        - (2.0 / 3.0) * root2R * rate * z**1.5
-    )
+    s = law.stress(p, drive_speed)
+    area = friction_area(z, p.R, p.c)
+    force = s * area
+    visc = p.eta * drive_speed / p.L
+    dz_dv = (p.eta / p.L) * (p.z0 - z) / (p.sigma0 + visc)
+    area_slope = 2.0 * np.sqrt(2.0 * p.R) * np.sqrt(z) + p.c * 2.0 * np.pi * p.R
+    dF_dv = law.slope(p, drive_speed) * area + s * area_slope * dz_dv
     return SteadyState(
         penetration_depth=z,
         friction_force=force,
         spring_extension=-force / p.k_l,
         dF_dv=dF_dv,
         stress=s,
+    )
+
+
+def dF_dv_eq29(p: Parameters, normal_force, drive_speed):
+    """Eq. (29) for the Bingham law, written with ``N/S = x3^c``, for cross-checking (N s/m)."""
+    z = steady_depth(p, normal_force, drive_speed)
+    rate = p.eta / p.L
+    root2R = np.sqrt(2.0 * p.R)
+    return (
+        2.0 * np.pi * p.R * p.c * p.z0 * rate
+        + 2.0 * root2R * p.z0 * rate * np.sqrt(z)
+        - (2.0 / 3.0) * root2R * rate * z**1.5
     )
 
 
@@ -80,6 +97,7 @@ __all__ = [
     "steady_state",
     "steady_depth",
     "friction_force_eq28",
+    "dF_dv_eq29",
     "lateral_area",
     "normal_area",
 ]

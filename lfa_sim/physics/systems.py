@@ -63,12 +63,6 @@ from .parameters import (
 #: femtometre, far below any physical depth, keeps every rate finite.
 Z_FLOOR = 1e-15
 
-FULL = "full"
-REDUCED = "reduced"
-QUASISTATIC = "quasistatic"
-TIERS = (FULL, REDUCED, QUASISTATIC)
-DIMENSION = {FULL: 4, REDUCED: 3, QUASISTATIC: 2}
-
 
 @kernel
 def sign(v):

@@ -22,18 +22,7 @@ from dataclasses import dataclass, field, fields, replace
 from .. import schema
 from ..engine import Engine
 from ..errors import ParameterError
-from ..instrument import (
-    Acquisition,
-    Approach,
-    FeedbackLoop,
-    FocusErrorHead,
-    Instrument,
-    LeafSprings,
-    Piezo,
-    Stage,
-    Tolerances,
-    draw_true,
-)
+from ..instrument import FeedbackLoop, Instrument, Tolerances, draw_true
 from ..physics.parameters import Parameters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -71,23 +60,22 @@ class Scene:
         def dc(obj):
             return {f.name: getattr(obj, f.name) for f in fields(obj)}
 
-        inst = self.nominal
         contact = self.contact.as_dict()
         contact.pop("k_l")  # the springs' value
-        return {
+        out = {
             "name": self.name,
             "contact": contact,
             "operating": {"normal_force": self.normal_force, "drive_speed": self.drive_speed},
-            "springs": dc(inst.springs),
-            "heads": {"lateral": dc(inst.lateral_head), "normal": dc(inst.normal_head)},
-            "daq": dc(inst.daq),
-            "piezo": dc(inst.piezo),
-            "loop": dc(inst.loop),
-            "stage": dc(inst.stage),
-            "approach": dc(inst.approach),
-            "calibration": {"seed": self.seed, **dc(self.tolerances)},
-            "integration": {"rtol": self.rtol},
         }
+        for f in fields(Instrument):
+            node = out
+            *parents, leaf = schema.INSTRUMENT_SECTIONS.get(f.name, f.name).split(".")
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = dc(getattr(self.nominal, f.name))
+        out["calibration"] = {"seed": self.seed, **dc(self.tolerances)}
+        out["integration"] = {"rtol": self.rtol}
+        return out
 
 
 def _tables(data: dict) -> dict:
@@ -120,33 +108,27 @@ def from_dict(data: dict, name: str = "scene") -> Scene:
             "contact.k_l", contact_table["k_l"], "k_l in [springs] (the unit's lateral spring)"
         )
     v = {s: schema.validate_section(s, tables.get(s, {})) for s in schema.SECTION}
-    pz = replace(Piezo(), **v["piezo"])
+    parts = {}
+    for f in fields(Instrument):  # every component from its own table
+        parts[f.name] = replace(f.default_factory(), **v[schema.INSTRUMENT_SECTIONS.get(f.name, f.name)])
+    pz = parts["piezo"]
     # the loop's output limit follows the piezo's range unless the scene sets it
-    loop = replace(FeedbackLoop(output_high=pz.range), **v["loop"])
+    loop = parts["loop"] = replace(FeedbackLoop(output_high=pz.range), **v["loop"])
     if loop.output_high > pz.range or loop.output_low >= loop.output_high:
         raise ParameterError(
             "loop.output_high",
             loop.output_high,
             f"above output_low and at most the piezo range {pz.range:g} m",
         )
-    approach = replace(Approach(), **v["approach"])
+    approach = parts["approach"]
     if not (approach.approach_start < approach.surface_at < pz.range):
         raise ParameterError(
             "approach.surface_at",
             approach.surface_at,
             f"within the piezo range (0, {pz.range:g}) m, above approach_start",
         )
-    springs = replace(LeafSprings(), **v["springs"])
-    inst = Instrument(
-        springs=springs,
-        lateral_head=replace(FocusErrorHead(), **v["heads.lateral"]),
-        normal_head=replace(FocusErrorHead(), **v["heads.normal"]),
-        daq=replace(Acquisition(), **v["daq"]),
-        piezo=pz,
-        loop=loop,
-        stage=replace(Stage(), **v["stage"]),
-        approach=approach,
-    )
+    inst = Instrument(**parts)
+    springs = inst.springs
     cal = dict(v["calibration"])
     seed = cal.pop("seed", schema.VALUES["calibration.seed"].default)
     operating = replace(schema.OperatingPoint(), **v["operating"])

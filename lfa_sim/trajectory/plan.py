@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
-from ..physics import stability, steady
+from ..physics import material, stability, steady
 from ..physics.contact import friction_area
 from ..physics.parameters import Parameters
 
@@ -83,7 +83,9 @@ def plan(
       slowest speed, ``(4/pi^2) v_c / v_min``.
     """
     fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
-    pl = Plan(model=model, law="arctan", error_target=error_target, stable=fa.stable)
+    exact = p.law  # the quasistatic tier runs the contact's law; the others its smooth form
+    smooth = material.law(exact).smooth
+    pl = Plan(model=model, law=smooth, error_target=error_target, stable=fa.stable)
     lam0 = fa.slow_eigenvalue
     if fa.stable:
         tau = float(inertia_time(p, fa.depth))
@@ -111,26 +113,29 @@ def plan(
     if model == "auto":
         if inertia is not None and inertia <= error_target:
             pl.model = "quasistatic"
-            pl.law = "bingham"
-            pl.dropped = {
-                "normal inertia": 0.0,
-                "tangential inertia": inertia,
-                "regularisation (exact Bingham used)": 0.0,
-            }
+            pl.law = exact
+            pl.dropped = {"normal inertia": 0.0, "tangential inertia": inertia}
+            if exact != smooth:
+                pl.dropped[f"regularisation (exact {exact.capitalize()} used)"] = 0.0
         else:
             pl.model = "reduced"
             pl.dropped = {"normal inertia": 0.0}
             if inertia is not None:
                 pl.reasons.append(f"tangential inertia would cost ~{inertia:.2g} > target {error_target:g}")
     else:
-        pl.law = "bingham" if model == "quasistatic" else "arctan"
+        pl.law = exact if model == "quasistatic" else smooth
         if model == "quasistatic":
             pl.dropped = {"normal inertia": 0.0, "tangential inertia": inertia}
         elif model == "reduced":
             pl.dropped = {"normal inertia": 0.0}
-    if pl.law == "arctan":
-        pl.dropped["exact Bingham stick (arctan, v_c)"] = regular
+    if pl.law != exact:
+        pl.dropped[regularisation_key(exact, pl.law)] = regular
     return pl
+
+
+def regularisation_key(exact: str, smooth: str) -> str:
+    """The name of the dropped effect when a tier runs ``smooth`` in place of ``exact``."""
+    return f"exact {exact.capitalize()} stick ({smooth}, v_c)"
 
 
 def state_scales(p: Parameters, normal_force, drive_speed, facts: _Facts | None = None) -> dict:
@@ -160,4 +165,4 @@ def initial_state(
     raise ParameterError("start", start, "'steady' or 'rest'")
 
 
-__all__ = ["MODELS", "Plan", "plan", "inertia_time", "state_scales", "initial_state"]
+__all__ = ["MODELS", "Plan", "plan", "inertia_time", "state_scales", "initial_state", "regularisation_key"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -20,12 +21,30 @@ from ..numerics import dopri, hybrid, kernels, radau, rodas, toolbox
 from ..physics import material
 from ..physics.parameters import I_FN, I_VS, Parameters, kernel_vector
 from .analysis import relative_difference
-from .plan import MODELS, _facts, initial_state, plan, state_scales
+from .plan import MODELS, _facts, initial_state, plan, regularisation_key, state_scales
 
 #: integrators of the inertial tiers: Radau IIA (order 5, the default) or RODAS4
 STIFF_METHODS = ("radau", "rodas")
 #: depth (m) from which a tip at the surface lands again when F_n turns positive
 LANDING_SEED = 1e-12
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a trajectory is run: the tier (``model``), the output grid (Hz), the tolerance (``rtol``;
+    None: from ``error_target``), the start (``steady`` perturbed by ``perturbation``, ``rest``,
+    or the state ``y0``), the step limit and the stiff method of the inertial tiers."""
+
+    model: str = "auto"
+    sample_rate: float = 10e3
+    rtol: float | None = None
+    error_target: float = 1e-4
+    start: str = "steady"
+    perturbation: float = 0.01
+    y0: object = None
+    duration_hint: float = 1.0  # s, for the plan's estimates
+    max_steps: int = 50_000_000
+    method: str = "radau"
 
 
 class Trajectory:
@@ -37,18 +56,19 @@ class Trajectory:
     ``time`` (s)) are made from it on first access and then kept.
     """
 
-    def __init__(self, y, tier, k_l, drive_speed, sample_rate, speeds, plan, energy_residual, stats,
-                 seconds, warnings):  # fmt: skip
+    def __init__(self, y, run: Run, speeds, warnings):
+        """``y``: the states on the grid that ``run`` wrote; ``speeds``: the quasistatic
+        tier's speeds, already solved for (else None)."""
         self._y = y
-        self._tier = tier
-        self._k_l = float(k_l)
-        self._vs = float(drive_speed)
-        self._rate = float(sample_rate)
-        self._speeds = speeds  # the quasistatic tier's speeds, already solved for; else None
-        self.plan = plan
-        self.energy_residual = energy_residual
-        self.stats = stats
-        self.seconds = seconds
+        self._tier = run.tier
+        self._k_l = float(run.p.k_l)
+        self._vs = run.drive_speed
+        self._rate = run.sample_rate
+        self._speeds = speeds
+        self.plan = run.plan
+        self.energy_residual = run.energy_residual
+        self.stats = run.stats_dict()
+        self.seconds = run.seconds
         self.warnings = warnings
 
     @cached_property
@@ -86,22 +106,13 @@ class Run:
     step.  ``simulate`` is one ``Run`` and one block.
     """
 
-    def __init__(
-        self,
-        p: Parameters,
-        normal_force,
-        drive_speed,
-        model="auto",
-        sample_rate=10e3,
-        rtol=None,
-        error_target=1e-4,
-        start="steady",
-        perturbation=0.01,
-        y0=None,
-        duration_hint=1.0,
-        max_steps=50_000_000,
-        method="radau",
-    ):
+    def __init__(self, p: Parameters, normal_force, drive_speed, options: RunOptions | None = None, **kw):
+        """``options`` (or its fields as keywords, :class:`RunOptions`): the tier, the grid, the
+        tolerance and the start."""
+        o = options if options is not None else RunOptions(**kw)
+        model, sample_rate, rtol, error_target = o.model, o.sample_rate, o.rtol, o.error_target
+        start, perturbation, y0, method = o.start, o.perturbation, o.y0, o.method
+        duration_hint, max_steps = o.duration_hint, o.max_steps
         if model not in MODELS:
             raise ParameterError("model", model, "one of " + ", ".join(MODELS))
         if not (1.0 <= sample_rate <= 1e7):
@@ -111,7 +122,7 @@ class Run:
         fa = _facts(p, normal_force, drive_speed)
         self.plan = plan(p, normal_force, drive_speed, duration_hint, error_target, model, sample_rate, fa)
         self.tier = kernels.TIER_CODES[self.plan.model]
-        self.k = kernel_vector(p, normal_force, drive_speed, material.LAWS[self.plan.law])
+        self.k = kernel_vector(p, normal_force, drive_speed, material.law(self.plan.law).code)
         if y0 is None:
             y0 = initial_state(p, normal_force, drive_speed, start, perturbation, fa)
         y0 = np.asarray(y0, dtype=float)
@@ -134,7 +145,9 @@ class Run:
             raise ParameterError("method", method, "one of " + ", ".join(STIFF_METHODS))
         self.method = "dopri5" if self.tier == kernels.QUASISTATIC else method
         # the reduced tier with the arctan law switches to the slow manifold in stick
-        self.hybrid = self.tier == kernels.REDUCED and self.plan.law == "arctan" and method == "radau"
+        self.hybrid = (
+            self.tier == kernels.REDUCED and material.law(self.plan.law).manifold and method == "radau"
+        )
         # what the integrators carry across blocks: the stick/slip mode and the hybrid's phase,
         # the manifold state with its step size, and the step size
         self.carry = np.zeros(toolbox.N_CARRY, np.int64)
@@ -311,21 +324,7 @@ class Run:
         }
 
 
-def simulate(
-    p: Parameters,
-    normal_force,
-    drive_speed,
-    duration,
-    model="auto",
-    sample_rate=10e3,
-    rtol=None,
-    error_target=1e-4,
-    start="steady",
-    perturbation=0.01,
-    y0=None,
-    max_steps=50_000_000,
-    method="radau",
-) -> Trajectory:
+def simulate(p: Parameters, normal_force, drive_speed, duration, **kw) -> Trajectory:
     """Integrate one scene over ``duration`` (s) on the sample grid, from ``t = 0``.
 
     ``model="auto"`` decides after the fact where the a-priori plan cannot:
@@ -333,24 +332,27 @@ def simulate(
     candidate) and a reduced run at a tolerance ten times tighter than the
     target, measures their difference on the sample grid, and returns the
     quasistatic run only if that measured inertia error is within the
-    target.  The plan then reports the measured value.
+    target.  The plan then reports the measured value.  The keywords are the
+    fields of :class:`RunOptions` (``model``, ``sample_rate``, ``rtol``,
+    ``error_target``, ``start``, ``perturbation``, ``y0``, ``max_steps``, ``method``).
     """
+    o = replace(RunOptions(**kw), duration_hint=duration)
+    model, rtol, error_target = o.model, o.rtol, o.error_target
     if not (duration > 0 and math.isfinite(duration)):
         raise ParameterError("duration", duration, "a finite number > 0 s")
     if model not in MODELS:
         raise ParameterError("model", model, "one of " + ", ".join(MODELS))
     if not (error_target > 0 and math.isfinite(error_target)):
         raise ParameterError("error_target", error_target, "a finite number > 0")
-    args = (p, normal_force, drive_speed, duration, sample_rate)
-    kw = dict(start=start, perturbation=perturbation, y0=y0, max_steps=max_steps, method=method)
+    args = (p, normal_force, drive_speed, duration)
     if model != "auto":
-        return _simulate_tier(*args, model, rtol, error_target, **kw)
-    pl = plan(p, normal_force, drive_speed, duration, error_target, "auto", sample_rate)
+        return _simulate_tier(*args, o)
+    pl = plan(p, normal_force, drive_speed, duration, error_target, "auto", o.sample_rate)
     if pl.model == "quasistatic" or pl.stable:
-        return _simulate_tier(*args, pl.model, rtol, error_target, **kw)
-    candidate = _simulate_tier(*args, "quasistatic", rtol, error_target, **kw)
+        return _simulate_tier(*args, replace(o, model=pl.model))
+    candidate = _simulate_tier(*args, replace(o, model="quasistatic"))
     check_rtol = min(rtol if rtol is not None else 1.0, max(min(error_target * 0.1, 1e-6), 1e-12))
-    reduced = _simulate_tier(*args, "reduced", check_rtol, error_target, **kw)
+    reduced = _simulate_tier(*args, replace(o, model="reduced", rtol=check_rtol))
     measured = max(
         relative_difference(candidate.lateral_force, reduced.lateral_force),
         relative_difference(candidate.penetration_depth, reduced.penetration_depth),
@@ -373,14 +375,9 @@ def simulate(
     return chosen
 
 
-def _simulate_tier(
-    p, normal_force, drive_speed, duration, sample_rate, model, rtol, error_target, *, start,
-    perturbation, y0, max_steps, method,
-) -> Trajectory:  # fmt: skip
-    run = Run(
-        p, normal_force, drive_speed, model, sample_rate, rtol, error_target, start, perturbation, y0,
-        duration, max_steps, method,
-    )  # fmt: skip
+def _simulate_tier(p, normal_force, drive_speed, duration, o: RunOptions) -> Trajectory:
+    run = Run(p, normal_force, drive_speed, o)
+    sample_rate = run.sample_rate
     n_out = int(math.floor(duration * sample_rate + 1e-9))
     y_out = run.advance_states(n_out, include_start=True)
     speeds = None
@@ -390,16 +387,14 @@ def _simulate_tier(
     from ..schema import domain_warnings
 
     pl = run.plan
-    if pl.law == "arctan":
+    if pl.law != p.law:
         # a posteriori: the regularised stress at the slowest speed that occurred
         v_min = run.slowest_speed
-        key = "exact Bingham stick (arctan, v_c)"
+        key = regularisation_key(p.law, pl.law)
         pl.dropped[key] = min(1.0, (4 / math.pi**2) * p.crossover_speed / max(v_min, 1e-300))
     return Trajectory(
-        y_out, run.tier, p.k_l, drive_speed, sample_rate, speeds, run.plan, run.energy_residual,
-        run.stats_dict(), run.seconds,
-        domain_warnings(p, run.largest_depth, what="largest penetration depth"),
-    )  # fmt: skip
+        y_out, run, speeds, domain_warnings(p, run.largest_depth, what="largest penetration depth")
+    )
 
 
-__all__ = ["Run", "Trajectory", "simulate", "STIFF_METHODS"]
+__all__ = ["Run", "RunOptions", "Trajectory", "simulate", "STIFF_METHODS"]
