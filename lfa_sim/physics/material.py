@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import kernel, kernel_inline
 from .parameters import I_ETA, I_L, I_LAW, I_SIGMA0, I_VC, LAW_CHOICES
 
 BINGHAM = 0
@@ -43,13 +43,13 @@ ARCTAN = 1
 
 
 # -- the compiled kernels: one branch per law -----------------------------------------------------
-@kernel
+@kernel_inline
 def is_set_valued(p):
     """True where the law carries a range of stresses at ``v = 0`` (stick, located as events)."""
     return p[I_LAW] == BINGHAM
 
 
-@kernel
+@kernel_inline
 def yield_stress(p):
     """The largest stress a set-valued law carries without sliding (Pa); 0 for a smooth law."""
     if p[I_LAW] == BINGHAM:
@@ -91,7 +91,7 @@ def stress_slope(v, p):
     return math.nan
 
 
-@kernel
+@kernel_inline
 def branch_speed(s, p, direction):
     """A set-valued law's slip branch: the speed carrying stress ``s`` while sliding in
     ``direction`` (+1 or -1), unclipped (it crosses zero where the slip ends) (m/s)."""
@@ -101,7 +101,7 @@ def branch_speed(s, p, direction):
     return (s + yield_stress(p)) / visc
 
 
-@kernel
+@kernel_inline
 def _invert(target, p, lo, hi, v):
     """The speed in ``(lo, hi)`` where a smooth increasing law carries ``target`` (Pa), by
     Newton from ``v``, safeguarded by bisection, to machine precision (m/s)."""
@@ -132,27 +132,26 @@ def speed_for_stress(s, p, guess=-1.0):
     monotone stress curve, converged to machine precision; ``guess`` (a speed
     magnitude, m/s) warm-starts it when it lies in the bracket.
     """
-    if is_set_valued(p):
-        if s > yield_stress(p):
-            return branch_speed(s, p, 1)
-        if s < -yield_stress(p):
-            return branch_speed(s, p, -1)
+    sigma0 = p[I_SIGMA0]
+    visc = p[I_ETA] / p[I_L]
+    law = p[I_LAW]
+    if law == BINGHAM:  # the set-valued law: stick within the yield stress
+        if s > sigma0:
+            return (s - sigma0) / visc
+        if s < -sigma0:
+            return (s + sigma0) / visc
         return 0.0
     # a smooth law: odd, so solve for |s| and restore the sign
     target = abs(s)
     if target == 0.0:
         return 0.0
-    sigma0 = p[I_SIGMA0]
-    visc = p[I_ETA] / p[I_L]
+    if law != ARCTAN:
+        v = _smooth_speed(target, p, guess)
+        return v if s > 0.0 else -v
     # bracket: stress(v) >= visc v  and  stress(v) <= sigma0 + visc v
     lo = max(0.0, (target - sigma0) / visc)
     hi = target / visc
     v = 0.5 * (lo + hi)
-    if p[I_LAW] != ARCTAN:
-        if lo < guess < hi:
-            v = guess
-        v = _invert(target, p, lo, hi, v)
-        return v if s > 0.0 else -v
     a = 0.5 * math.pi / p[I_VC]
     v0 = -1.0
     if target < sigma0:
@@ -181,6 +180,16 @@ def speed_for_stress(s, p, guess=-1.0):
             break
         v = vn
     return v if s > 0.0 else -v
+
+
+@kernel_inline
+def _smooth_speed(target, p, guess):
+    """Any smooth increasing law: Newton within the bracket ``[(s - sigma0) / visc, s / visc]``."""
+    visc = p[I_ETA] / p[I_L]
+    lo = max(0.0, (target - p[I_SIGMA0]) / visc)
+    hi = target / visc
+    v = guess if lo < guess < hi else 0.5 * (lo + hi)
+    return _invert(target, p, lo, hi, v)
 
 
 # -- the registry: names, properties, and the numpy forms for steady sliding ------------------------
