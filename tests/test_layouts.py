@@ -52,3 +52,13 @@ def test_the_check_sees_a_bare_index():
         if isinstance(n, ast.Subscript) and n.value.id in PACKED and constant_index(n.slice)
     ]
     assert found == ["pv[3]"]
+
+
+def test_the_tick_loop_takes_the_fields_of_its_named_tuples_in_order():
+    import inspect
+
+    from lfa_sim.engine import ticks
+
+    params = list(inspect.signature(ticks.ticks.py_func).parameters)
+    fields = [*ticks.State._fields, *ticks.Settings._fields, *ticks.Work._fields]
+    assert params == ["n", *fields, "noise_l", "noise_n", "out"]

@@ -183,8 +183,10 @@ def test_an_instrument_component_takes_three_files(tmp_path):
          "    drift: Drift = field(default_factory=Drift)\n")  # fmt: skip
     edit(ticks, "from ..instrument.piezo import piezo_step\n", "from ..instrument.drift import drift_step\n")
     edit(ticks, '"y es md pz ctl stg filt', " drift")
-    edit(ticks, '"k hv kn dq pv cp sp st atol', " drift")
-    edit(ticks, "        out[i, CH_STAGE_POSITION] = stg[S_POSITION]", " + drift_step(s.drift, c.drift)")
+    edit(ticks, '"k hv kn dq pv cp sp st atol', " drift_settings")
+    edit(ticks, "    y, es, md, pz, ctl, stg, filt,", " drift,")
+    edit(ticks, "    k, hv, kn, dq, pv, cp, sp, st, atol,", " drift_settings,")
+    edit(ticks, "        out[i, CH_STAGE_POSITION] = stg[S_POSITION]", " + drift_step(drift, drift_settings)")
     assert changed(copy) == ["engine/ticks.py", "instrument/assembly.py", "instrument/drift.py"]
 
     out = run(

@@ -61,7 +61,7 @@ from .layout import (
     ST_RTOL,
     ST_SURFACE,
 )
-from .ticks import Settings, State, Work, ticks
+from .ticks import Settings, State, Work, advance
 
 
 @dataclass
@@ -144,7 +144,9 @@ class Engine:
             st=st,
             atol=atol,
         )
-        self._c = Settings(**settings, **_components(true, Settings, settings, lambda c: c.pack(dt)))
+        self._c = Settings(
+            **settings, **_components(true, Settings, settings, lambda c: c.pack(dt), "_settings")
+        )
         # state
         es = np.zeros(N_ENGINE)
         es[E_H] = 1e-7
@@ -170,7 +172,6 @@ class Engine:
         f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate = ros2.workspace(5, 3)
         self._w = Work(
             stats=np.zeros(N_STATS, np.int64), wc=sprung_cache(), t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
-            sub_dx=np.zeros(q), sub_dz=np.zeros(q), sub_e=np.zeros(q),
             f0=f0, f1=f1, k1=k1, k2=k2, u=u, ynew=ynew, ft=ft, J=J, M=M, piv=piv, jstate=jstate,
         )  # fmt: skip
         self.seq = 0
@@ -335,7 +336,7 @@ class Engine:
     def warm_up(self) -> float:
         """Load (or compile) the tick loop without advancing; returns the seconds it took."""
         tick = _time.perf_counter()
-        ticks(0, self._s, self._c, self._w, np.zeros(1), np.zeros(1), np.zeros((1, N_CH)))
+        advance(0, self._s, self._c, self._w, np.zeros(1), np.zeros(1), np.zeros((1, N_CH)))
         return _time.perf_counter() - tick
 
     def advance(self, n: int) -> Block:
@@ -348,7 +349,7 @@ class Engine:
         nl = self._noise_l.block(n)
         nn = self._noise_n.block(n)
         tick = _time.perf_counter()
-        done = ticks(n, self._s, self._c, self._w, nl, nn, out)
+        done = advance(n, self._s, self._c, self._w, nl, nn, out)
         self.seconds += _time.perf_counter() - tick
         if done != n:
             code = int(self._s.md[MD_STATUS])
@@ -372,14 +373,16 @@ class Engine:
             n_total -= m
 
 
-def _components(inst: Instrument, group, done: dict, make) -> dict:
-    """The arrays of the components packed by their own protocol: a field of ``group`` (the
-    tick loop's :data:`Settings` or :data:`State`) named as the component's field of
-    :class:`Instrument`, filled by ``make(component)`` (``pack(dt)`` or ``new_state()``)."""
+def _components(inst: Instrument, group, done: dict, make, suffix: str = "") -> dict:
+    """The arrays of the components packed by their own protocol: the field of ``group`` (the
+    tick loop's :data:`State`, or :data:`Settings` with ``suffix="_settings"``) named as the
+    component's field of :class:`Instrument` plus ``suffix``, filled by ``make(component)``
+    (``new_state()`` or ``pack(dt)``)."""
     out = {}
     for f in fields(inst):
-        if f.name in group._fields and f.name not in done:
-            out[f.name] = make(getattr(inst, f.name))
+        name = f.name + suffix
+        if name in group._fields and name not in done:
+            out[name] = make(getattr(inst, f.name))
     return out
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numpy as np
 from numba import njit
 
 from ..instrument.controller import LOOP_GAIN, LOOP_HIGH, LOOP_SETPOINT, pi_bumpless, pi_step
@@ -126,22 +127,27 @@ State = namedtuple("State", "y es md pz ctl stg filt")
 #: what a run is set up with: the kernel vector, each component's packed settings, the engine's
 Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
 #: scratch arrays and counters: the stepper's caches and the analog points of one period
-Work = namedtuple("Work", "stats wc t_sub y_sub sub_dx sub_dz sub_e f0 f1 k1 k2 u ynew ft J M piv jstate")
+Work = namedtuple("Work", "stats wc t_sub y_sub f0 f1 k1 k2 u ynew ft J M piv jstate")
 
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def ticks(n, s, c, w, noise_l, noise_n, out):
+def ticks(
+    n,
+    y, es, md, pz, ctl, stg, filt,  # State
+    k, hv, kn, dq, pv, cp, sp, st, atol,  # Settings
+    stats, wc, t_sub, y_sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,  # Work
+    noise_l, noise_n, out,
+):  # fmt: skip
     """Advance ``n`` sample periods; fill ``out[i, :]`` for samples 1..n of the block.
 
-    ``s``: :data:`State`, ``c``: :data:`Settings`, ``w``: :data:`Work`; ``noise_l`` and
-    ``noise_n``: the heads' noise (m) for each sample.  Returns the number of samples done
-    (``n`` unless the contact integration failed: then ``s.md[MD_STATUS]`` says why).
+    The arguments are the fields of :data:`State`, :data:`Settings` and :data:`Work` in their
+    order (:func:`advance` passes them; separate arrays compile to a faster loop than tuples of
+    them), then ``noise_l`` and ``noise_n``, the heads' noise (m) for each sample, and ``out``.
+    Returns the number of samples done (``n`` unless the contact integration failed: then
+    ``md[MD_STATUS]`` says why).
     """
-    y, es, md, pz, ctl, stg, filt = s.y, s.es, s.md, s.pz, s.ctl, s.stg, s.filt
-    k, hv, dq, pv, cp, sp, st = c.k, c.hv, c.dq, c.pv, c.cp, c.sp, c.st
-    kn = c.kn
     dt = dq[DQ_DT]
     q = int(dq[DQ_OVERSAMPLING])
     bits = dq[DQ_BITS]
@@ -152,8 +158,10 @@ def ticks(n, s, c, w, noise_l, noise_n, out):
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
     pmon = st[ST_MONITOR]
-    t_sub, y_sub = w.t_sub, w.y_sub
-    sub_dx, sub_dz, sub_e = w.sub_dx, w.sub_dz, w.sub_e
+    # the analog points of one period: fresh arrays, which the compiler knows alias nothing
+    sub_dx = np.empty(q)
+    sub_dz = np.empty(q)
+    sub_e = np.empty(q)
     if ideal:
         k[I_FN] = setpoint  # the reduced tier holds the loop's setpoint
     # the true heads make the signals, the nominal ones read them
@@ -227,19 +235,19 @@ def ticks(n, s, c, w, noise_l, noise_n, out):
             y[1] = -v_mean
             y[2] = LANDING_SEED
             es[E_H] = min(es[E_H], 1e-7)
-            w.jstate[ros2.J_AGE] = 1e9  # a fresh Jacobian
-            w.wc[WC_AGE] = 1e9
+            jstate[ros2.J_AGE] = 1e9  # a fresh Jacobian
+            wc[WC_AGE] = 1e9
         elif contact:
             y[1] += v_old - v_mean  # the tip's speed is continuous across a change of stage speed
         if contact and not rigid:
             if ideal:
                 status, h, ko, _ = ros2.ros2_integrate(
-                    REDUCED, y, t, t + dt, t_sub, 0, y_sub, k, rtol, c.atol, 3, es[E_H], dt, 1000000,
-                    w.stats, w.f0, w.f1, w.k1, w.k2, w.u, w.ynew, w.ft, w.J, w.M, w.piv, w.jstate,
+                    REDUCED, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
+                    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
                 )  # fmt: skip
             else:
                 status, h, ko, _ = sprung_ros2(
-                    y, t, t + dt, t_sub, y_sub, k, rtol, c.atol, es[E_H], dt, 1000000, w.stats, w.wc
+                    y, t, t + dt, t_sub, y_sub, k, rtol, atol, es[E_H], dt, 1000000, stats, wc
                 )
             es[E_H] = h
             if status == STEP_TOO_SMALL and not ideal and y[2] < PULL_OFF_DEPTH:
@@ -375,4 +383,9 @@ def ticks(n, s, c, w, noise_l, noise_n, out):
     return n
 
 
-__all__ = ["ticks", "State", "Settings", "Work"]
+def advance(n, s: State, c: Settings, w: Work, noise_l, noise_n, out) -> int:
+    """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done."""
+    return ticks(n, *s, *c, *w, noise_l, noise_n, out)
+
+
+__all__ = ["ticks", "advance", "State", "Settings", "Work"]

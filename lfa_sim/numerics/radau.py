@@ -111,147 +111,6 @@ def _dense_output(y_out, k_out, g0, srate, t, tn, h, y, Q, m_out, vs, ext):
 
 
 @jit_inline
-def _newton_matrices(J, h, nc, Me, pive, Mc, pivc):
-    """Factor ``mu/h I - J`` and ``(alpha + i beta)/h I - J`` (the physical block); False if singular."""
-    g = RADAU_MU / h
-    gc = complex(RADAU_ALPHA / h, RADAU_BETA / h)
-    for r in range(nc):
-        for c in range(nc):
-            Me[r, c] = -J[r, c]
-            Mc[r, c] = -J[r, c]
-        Me[r, r] += g
-        Mc[r, r] += gc
-    if not lu_factor(Me, pive):
-        return False
-    return lu_factor(Mc, pivc)
-
-
-@jit_inline
-def _starting_guess(Z, W, Q, have_q, h, h_prev, n, nc):
-    """The stages from the last collocation polynomial, extrapolated (zero without one); ``W = T^-1 Z``."""
-    for i in range(3):
-        if have_q:
-            th = 1.0 + RADAU_C[i] * h / h_prev
-            for r in range(n):
-                Z[i, r] = th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r])) - (Q[0, r] + Q[1, r] + Q[2, r])
-        else:
-            for r in range(n):
-                Z[i, r] = 0.0
-    for i in range(3):
-        for r in range(nc):
-            W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
-
-
-@jit_inline
-def _newton(tier, t, h, y, p, ws, Me, pive, Mc, pivc, scale, newton_tol, faccon, n, nc, stats):
-    """Simplified Newton on the stages, as RADAU5.  Returns ``(converged, iterations, the step
-    factor after a failure, the contraction rate theta / (1 - theta))``."""
-    Z, W, F, u, fe, TF, dW, bc, G = ws
-    N = 3 * nc
-    g = RADAU_MU / h
-    converged = False
-    dn_old = -1.0
-    thq_old = 1.0
-    hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
-    faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
-    n_iter = 0
-    inv_h = 1.0 / h
-    for it in range(NEWTON_MAXITER):
-        n_iter = it + 1
-        finite = True
-        for i in range(3):
-            for r in range(n):
-                u[r] = y[r] + Z[i, r]
-            rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
-            for r in range(n):
-                F[i, r] = fe[r]
-                if not math.isfinite(fe[r]):
-                    finite = False
-        stats[S_RHS] += 3
-        if not finite:
-            break
-        # (L/h (x) I - I (x) J) dW = -(L/h (x) I) W + (T^{-1} (x) I) F
-        for i in range(3):
-            for r in range(nc):
-                TF[i, r] = RADAU_TI[i, 0] * F[0, r] + RADAU_TI[i, 1] * F[1, r] + RADAU_TI[i, 2] * F[2, r]
-        for r in range(nc):
-            dW[0, r] = TF[0, r] - g * W[0, r]
-            bc[r] = complex(
-                TF[1, r] - (RADAU_ALPHA * W[1, r] - RADAU_BETA * W[2, r]) * inv_h,
-                TF[2, r] - (RADAU_BETA * W[1, r] + RADAU_ALPHA * W[2, r]) * inv_h,
-            )
-        lu_solve(Me, pive, dW[0])
-        lu_solve(Mc, pivc, bc)
-        for r in range(nc):
-            dW[1, r] = bc[r].real
-            dW[2, r] = bc[r].imag
-        sq = 0.0
-        for i in range(3):
-            for r in range(nc):
-                dz = RADAU_T[i, 0] * dW[0, r] + RADAU_T[i, 1] * dW[1, r] + RADAU_T[i, 2] * dW[2, r]
-                G[i * nc + r] = dz
-                e = dz / scale[r]
-                sq += e * e
-        dn = math.sqrt(sq / N)
-        if not math.isfinite(dn):
-            break
-        if it >= 1:
-            # the contraction rate (geometric mean of the last two), as RADAU5
-            thq = dn / dn_old
-            theta = thq if it == 1 else math.sqrt(thq * thq_old)
-            thq_old = thq
-            if theta >= 0.99:
-                break  # diverging
-            faccon = theta / (1.0 - theta)
-            dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
-            if dyth >= 1.0:
-                # too slow to converge in the iterations left: shrink by what it lacks
-                qnewt = max(1e-4, min(20.0, dyth))
-                hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))
-                break
-        for i in range(3):
-            for r in range(nc):
-                Z[i, r] += G[i * nc + r]
-                W[i, r] += dW[i, r]
-        if faccon * dn <= newton_tol:
-            converged = True
-            break
-        dn_old = dn
-    return converged, n_iter, hfail, faccon
-
-
-@jit_inline
-def _error_estimate(
-    tier, t, h, y, ynew, f0, p, Z, Me, pive, atol, rtol, err, ZE, u, fe, scale, refine, n, nc, stats
-):
-    """RADAU5's embedded estimate ``(mu/h I - J)^-1 (f0 + sum E_i Z_i / h)``, refined once with a
-    fresh right-hand side when ``refine`` and it exceeds 1; its scaled norm."""
-    for r in range(nc):
-        acc = 0.0
-        for i in range(3):
-            acc += RADAU_E[i] * Z[i, r]
-        ZE[r] = acc / h
-        err[r] = f0[r] + ZE[r]
-        scale[r] = atol[r] + max(abs(y[r]), abs(ynew[r])) * rtol
-    lu_solve(Me, pive, err)
-    en = _norm(err, scale, nc)
-    if en > 1.0 and refine:
-        for r in range(n):
-            u[r] = y[r]
-        for r in range(nc):
-            u[r] += err[r]
-        rhs(tier, 2, t, u, p, fe)
-        stats[S_RHS] += 1
-        for r in range(nc):
-            err[r] = fe[r] + ZE[r]
-        lu_solve(Me, pive, err)
-        en = _norm(err, scale, nc)
-    if not math.isfinite(en):
-        en = 1e10
-    return en
-
-
-@jit_inline
 def _step_factor(en, safety, h, h_old, err_old, rejected, newton_failed):
     """The next step's factor after an accepted one: RADAU5's, with Gustafsson's predictive
     controller, no growth right after a rejection, at least 0.2."""
@@ -292,22 +151,26 @@ def radau_integrate(
     """
     n = y.size
     nc = n_ctrl
+    N = 3 * nc
     m_out = min(y_out.shape[1], n)
     f0 = np.empty(n)
+    u = np.empty(n)
+    Z = np.zeros((3, n))
+    F = np.empty((3, n))
     Q = np.zeros((3, n))  # collocation polynomial of the last accepted step
     J = np.empty((n, n))
-    # the stages Z, their transform W = T^{-1} Z, and the Newton iteration's scratch
-    ws = (
-        np.zeros((3, n)), np.empty((3, nc)), np.empty((3, n)), np.empty(n), np.empty(n),
-        np.empty((3, nc)), np.empty((3, nc)), np.empty(nc, dtype=np.complex128), np.empty(3 * nc),
-    )  # fmt: skip
-    Z, W, F, u, fe = ws[0], ws[1], ws[2], ws[3], ws[4]
+    W = np.empty((3, nc))  # the stage increments, transformed: W = T^{-1} Z
+    TF = np.empty((3, nc))
+    dW = np.empty((3, nc))
     Mc = np.empty((nc, nc), dtype=np.complex128)
     pivc = np.empty(nc, dtype=np.int64)
+    bc = np.empty(nc, dtype=np.complex128)
     Me = np.empty((nc, nc))
     pive = np.empty(nc, dtype=np.int64)
+    G = np.empty(N)
     err = np.empty(nc)
     ZE = np.empty(nc)
+    fe = np.empty(n)
     scale = np.empty(nc)
     ynew = np.empty(n)
     t = t0
@@ -341,14 +204,101 @@ def radau_integrate(
             last = True
         jac(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
-        if not _newton_matrices(J, h, nc, Me, pive, Mc, pivc):
+        # the two Newton matrices (physical block only): mu/h I - J and (alpha + i beta)/h I - J
+        g = RADAU_MU / h
+        gc = complex(RADAU_ALPHA / h, RADAU_BETA / h)
+        for r in range(nc):
+            for c in range(nc):
+                Me[r, c] = -J[r, c]
+                Mc[r, c] = -J[r, c]
+            Me[r, r] += g
+            Mc[r, r] += gc
+        if not lu_factor(Me, pive):
+            return Result(SINGULAR, h, k_out, t)
+        if not lu_factor(Mc, pivc):
             return Result(SINGULAR, h, k_out, t)
         for r in range(nc):
             scale[r] = atol[r] + abs(y[r]) * rtol
-        _starting_guess(Z, W, Q, have_q, h, h_prev, n, nc)
-        converged, n_iter, hfail, faccon = _newton(
-            tier, t, h, y, p, ws, Me, pive, Mc, pivc, scale, newton_tol, faccon, n, nc, stats
-        )
+        # starting guess: the previous collocation polynomial, extrapolated
+        for i in range(3):
+            if have_q:
+                th = 1.0 + RADAU_C[i] * h / h_prev
+                for r in range(n):
+                    Z[i, r] = th * (Q[0, r] + th * (Q[1, r] + th * Q[2, r])) - (Q[0, r] + Q[1, r] + Q[2, r])
+            else:
+                for r in range(n):
+                    Z[i, r] = 0.0
+        for i in range(3):
+            for r in range(nc):
+                W[i, r] = RADAU_TI[i, 0] * Z[0, r] + RADAU_TI[i, 1] * Z[1, r] + RADAU_TI[i, 2] * Z[2, r]
+        converged = False
+        dn_old = -1.0
+        thq_old = 1.0
+        hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
+        faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
+        n_iter = 0
+        inv_h = 1.0 / h
+        for it in range(NEWTON_MAXITER):
+            n_iter = it + 1
+            finite = True
+            for i in range(3):
+                for r in range(n):
+                    u[r] = y[r] + Z[i, r]
+                rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
+                for r in range(n):
+                    F[i, r] = fe[r]
+                    if not math.isfinite(fe[r]):
+                        finite = False
+            stats[S_RHS] += 3
+            if not finite:
+                break
+            # (L/h (x) I - I (x) J) dW = -(L/h (x) I) W + (T^{-1} (x) I) F
+            for i in range(3):
+                for r in range(nc):
+                    TF[i, r] = RADAU_TI[i, 0] * F[0, r] + RADAU_TI[i, 1] * F[1, r] + RADAU_TI[i, 2] * F[2, r]
+            for r in range(nc):
+                dW[0, r] = TF[0, r] - g * W[0, r]
+                bc[r] = complex(
+                    TF[1, r] - (RADAU_ALPHA * W[1, r] - RADAU_BETA * W[2, r]) * inv_h,
+                    TF[2, r] - (RADAU_BETA * W[1, r] + RADAU_ALPHA * W[2, r]) * inv_h,
+                )
+            lu_solve(Me, pive, dW[0])
+            lu_solve(Mc, pivc, bc)
+            for r in range(nc):
+                dW[1, r] = bc[r].real
+                dW[2, r] = bc[r].imag
+            s = 0.0
+            for i in range(3):
+                for r in range(nc):
+                    dz = RADAU_T[i, 0] * dW[0, r] + RADAU_T[i, 1] * dW[1, r] + RADAU_T[i, 2] * dW[2, r]
+                    G[i * nc + r] = dz
+                    e = dz / scale[r]
+                    s += e * e
+            dn = math.sqrt(s / N)
+            if not math.isfinite(dn):
+                break
+            if it >= 1:
+                # the contraction rate (geometric mean of the last two), as RADAU5
+                thq = dn / dn_old
+                theta = thq if it == 1 else math.sqrt(thq * thq_old)
+                thq_old = thq
+                if theta >= 0.99:
+                    break  # diverging
+                faccon = theta / (1.0 - theta)
+                dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
+                if dyth >= 1.0:
+                    # too slow to converge in the iterations left: shrink by what it lacks
+                    qnewt = max(1e-4, min(20.0, dyth))
+                    hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))
+                    break
+            for i in range(3):
+                for r in range(nc):
+                    Z[i, r] += G[i * nc + r]
+                    W[i, r] += dW[i, r]
+            if faccon * dn <= newton_tol:
+                converged = True
+                break
+            dn_old = dn
         steps += 1
         stats[S_STEPS] += 1
         if not converged:
@@ -366,10 +316,29 @@ def radau_integrate(
                 Z[i, r] = acc
         for r in range(n):
             ynew[r] = y[r] + Z[2, r]
-        refine = steps == 1 or rejected
-        en = _error_estimate(
-            tier, t, h, y, ynew, f0, p, Z, Me, pive, atol, rtol, err, ZE, u, fe, scale, refine, n, nc, stats
-        )
+        # embedded error estimate
+        for r in range(nc):
+            acc = 0.0
+            for i in range(3):
+                acc += RADAU_E[i] * Z[i, r]
+            ZE[r] = acc / h
+            err[r] = f0[r] + ZE[r]
+            scale[r] = atol[r] + max(abs(y[r]), abs(ynew[r])) * rtol
+        lu_solve(Me, pive, err)
+        en = _norm(err, scale, nc)
+        if en > 1.0 and (steps == 1 or rejected):
+            for r in range(n):
+                u[r] = y[r]
+            for r in range(nc):
+                u[r] += err[r]
+            rhs(tier, 2, t, u, p, fe)
+            stats[S_RHS] += 1
+            for r in range(nc):
+                err[r] = fe[r] + ZE[r]
+            lu_solve(Me, pive, err)
+            en = _norm(err, scale, nc)
+        if not math.isfinite(en):
+            en = 1e10
         safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
         if en > 1.0:
             stats[S_REJECTED] += 1

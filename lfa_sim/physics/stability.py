@@ -54,10 +54,20 @@ def steady_jacobian(p: Parameters, normal_force, drive_speed) -> np.ndarray:
 
 def characteristic_coefficients(p: Parameters, normal_force, drive_speed):
     """``(A, B, C)`` of ``l^3 + A l^2 + B l + C`` at steady sliding."""
-    J = steady_jacobian(p, normal_force, drive_speed)
+    return coefficients_of(steady_jacobian(p, normal_force, drive_speed))
+
+
+def coefficients_of(J):
+    """``(A, B, C)`` of the characteristic polynomial of a Jacobian of Eq. (26)'s shape."""
     a21, a22, a23 = J[..., 1, 0], J[..., 1, 1], J[..., 1, 2]
     a32, a33 = J[..., 2, 1], J[..., 2, 2]
     return -(a22 + a33), a22 * a33 - a23 * a32 - a21, a21 * a33
+
+
+def margin_of(J):
+    """The Hurwitz margin ``A B / C - 1`` of a Jacobian of Eq. (26)'s shape."""
+    A, B, C = coefficients_of(J)
+    return A * B / C - 1.0
 
 
 def hurwitz_margin(p: Parameters, normal_force, drive_speed):

@@ -46,13 +46,14 @@ class _Facts:
 
 def _facts(p: Parameters, normal_force, drive_speed) -> _Facts:
     st = steady.steady_state(p, normal_force, drive_speed)
-    lam = np.linalg.eigvals(stability.steady_jacobian(p, normal_force, drive_speed))
+    J = stability.steady_jacobian(p, normal_force, drive_speed)
+    lam = np.linalg.eigvals(J)
     slow = complex(lam[np.argmax(lam.real)])
     return _Facts(
         depth=float(st.penetration_depth),
         spring_extension=float(st.spring_extension),
         slow_eigenvalue=slow,
-        stable=bool(stability.is_stable(p, normal_force, drive_speed)),
+        stable=bool(stability.margin_of(J) > 0.0),
     )
 
 

@@ -336,7 +336,7 @@ def simulate(p: Parameters, normal_force, drive_speed, duration, **kw) -> Trajec
     fields of :class:`RunOptions` (``model``, ``sample_rate``, ``rtol``,
     ``error_target``, ``start``, ``perturbation``, ``y0``, ``max_steps``, ``method``).
     """
-    o = replace(RunOptions(**kw), duration_hint=duration)
+    o = RunOptions(duration_hint=duration, **kw)
     model, rtol, error_target = o.model, o.rtol, o.error_target
     if not (duration > 0 and math.isfinite(duration)):
         raise ParameterError("duration", duration, "a finite number > 0 s")
