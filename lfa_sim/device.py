@@ -23,6 +23,8 @@ bounded ring for ``fetch``.  Tests drive this object without any socket.
 from __future__ import annotations
 
 import math
+import os
+import re
 import secrets
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
@@ -123,8 +125,12 @@ COMMANDS = {
         {"on": Quantity("", "true: the reference sample, false: the film", kind="bool")},
     ),
     "sim.load_scene": Command(
-        ("idle", "fault"), "load a scene: a new session",
-        {"scene": Quantity("", "a built-in scene's name or a TOML file", kind="str", high=4096)},
+        ("idle", "fault"), "load a scene, a new session: one the server offers by name, or TOML text",
+        {
+            "scene": Quantity("", "the name of a built-in scene or of one in the server's scene folders",
+                              kind="str", high=64),
+            "toml": Quantity("", "a scene as TOML text", kind="str", high=60_000),
+        },
     ),
     "sim.reset": Command(STATES, "start over with the scene: a new session"),
     "sim.inject_fault": Command(
@@ -133,35 +139,51 @@ COMMANDS = {
     ),
     "sim.time_scale": Command(
         STATES, "instrument seconds per wall second",
-        {"factor": Quantity("1", "a factor on real time, or 'max'", 0.0, None, low_open=True)},
+        {"factor": Quantity("1", "a factor on real time (or 'max': as fast as it runs)", 0.01, 1e4)},
     ),
 }  # fmt: skip
 
 #: the channels of a published block (the simulator's truth stays inside)
 PUBLISHED = tuple(c for c in CHANNEL_SPECS if not c.simulated)
-DUPLICATE_MEMORY = 256  # replies remembered per device, for retried requests
+RETRY_MEMORY = 64  # answers remembered per peer, for retried requests
+RETRY_PEERS = 256  # peers remembered (the least recently heard from is forgotten first)
+SCENE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
+FETCH_BLOCKS = 100  # blocks one fetch returns at most
 
 
 class Device:
     """One simulated LFA.  ``now`` is the caller's clock (s); nothing here reads a clock."""
 
-    def __init__(self, scene: str = "table1", lease_time: float = 2.0, block_seconds: float = 0.1, now=0.0):
+    def __init__(
+        self, scene: str = "table1", lease_time: float = 2.0, block_seconds: float = 0.1, now=0.0,
+        scene_dirs: tuple = (), encode=None,
+    ):  # fmt: skip
+        """``scene``: a built-in name or a TOML file (the server's own choice);
+        ``scene_dirs``: the folders whose ``NAME.toml`` files ``sim.load_scene`` may name (never a
+        path from the wire); ``encode(block) -> object``: what the ring keeps of each block (the
+        server keeps the encoded frames, so that a fetch is a splice; default the block itself)."""
         self.lease_time = float(lease_time)
         self.block_seconds = float(block_seconds)
-        self._replies: OrderedDict = OrderedDict()
+        self.scene_dirs = tuple(scene_dirs)
+        self.encode = encode
+        self._replies: OrderedDict = OrderedDict()  # peer -> OrderedDict(id -> (digest, outcome))
         self._lease_token: str | None = None
         self._lease_until = -math.inf
         self.time_scale = 1.0  # instrument seconds per wall second; inf: as fast as it runs
-        self._load(scene)
+        self.recording: dict | None = None  # the server's recording: file, entry, error
+        self._load(scenes.load(scene))
         self.now = now
 
     # -- scene ---------------------------------------------------------------------
-    def _load(self, scene: str):
-        self.scene = scenes.load(scene)
-        self.engine = self.scene.engine()
-        self.engine.hold()
-        self.engine.warm_up()
+    def _load(self, scene: scenes.Scene):
+        """Start a new session with ``scene``: its engine is built (and its tick loop loaded)
+        before anything of the old one is replaced, so a scene that fails leaves all as it was."""
+        engine = scene.engine()
+        engine.hold()
+        engine.warm_up()
+        self.scene = scene
+        self.engine = engine
         self.rate = self.engine.sample_rate
         self.block_samples = max(1, int(round(self.block_seconds * self.rate)))
         self.session = secrets.token_hex(8)  # a new scene or a reset is a new session: seq restarts
@@ -170,6 +192,23 @@ class Device:
         self.fault = ""
         names = ("normal_force", "lateral_force", "depth", "piezo_extension", "stage_position")
         self._last = {name: 0.0 for name in names}
+
+    def scene_by_name(self, name: str) -> scenes.Scene:
+        """A scene the server offers: built-in, or ``NAME.toml`` in one of its scene folders."""
+        if not SCENE_NAME.fullmatch(name):
+            raise LFAError(
+                "RangeError", f"scene {name!r}: a name of letters, digits, '_', '-' or '.'", "scene"
+            )
+        if name in scenes.BUILTIN:
+            return scenes.load(name)
+        for folder in self.scene_dirs:
+            path = os.path.join(folder, name + ".toml")
+            if os.path.isfile(path):
+                return scenes.load(path)
+        offered = list(scenes.BUILTIN) + sorted(
+            f[:-5] for d in self.scene_dirs if os.path.isdir(d) for f in os.listdir(d) if f.endswith(".toml")
+        )
+        raise LFAError("RangeError", f"no scene {name!r}: one of {', '.join(offered)}", "scene")
 
     # -- state ---------------------------------------------------------------------
     @property
@@ -241,38 +280,66 @@ class Device:
         raise LFAError("NoSuchParameter", f"no parameter {name!r}: one of {', '.join(PARAMETERS)}", "name")
 
     def status(self) -> dict:
-        return {
+        out = {
             "state": self.state,
             "fault": self.fault,
             "time": self.engine.time,
             "seq": self.seq,
             "controlled": self._lease_token is not None and self.now <= self._lease_until,
         }
+        if self.recording is not None:
+            out["recording"] = dict(self.recording)
+        return out
+
+    @property
+    def lease_token(self) -> str | None:
+        """The token of the current control lease (None if nobody controls)."""
+        if self._lease_token is not None and self.now <= self._lease_until:
+            return self._lease_token
+        return None
 
     # -- requests ------------------------------------------------------------------
-    def handle(self, req: Request, now: float, peer: bytes | str = b"") -> object:
-        """Answer ``req``; raises :class:`LFAError` for an error reply.  Retries are not re-run."""
+    def handle(self, req: Request, now: float, peer: bytes | str = b"", digest: bytes = b"") -> object:
+        """Answer ``req``; raises :class:`LFAError` for an error reply.
+
+        A write or lease request repeated with the same id by the same peer (a retry) gets the
+        first answer and is not run again; ``digest`` identifies the request's body, and an id
+        reused with another body is refused.  The memory is per peer (each keeps its last
+        :data:`RETRY_MEMORY` answers), so no client can evict another's.
+        """
         self.now = now
         self.check_lease(now)
-        key = (peer, req.id, req.op, req.name)
-        if req.op in ("change", "do", "lease") and key in self._replies:
-            ok, value = self._replies[key]
-            if ok:
-                return value
-            raise value
+        remembered = req.op in ("change", "do", "lease")
+        if remembered:
+            mine = self._replies.get(peer)
+            if mine is not None and req.id in mine:
+                self._replies.move_to_end(peer)
+                seen, ok, value = mine[req.id]
+                if seen != digest:
+                    raise LFAError(
+                        "ProtocolError", f"request id {req.id!r} was used for another request", "id"
+                    )
+                if ok:
+                    return value
+                raise value
         try:
             value = self._dispatch(req, now)
         except LFAError as exc:
-            self._remember(key, (False, exc), req)
+            if remembered:
+                self._remember(peer, req.id, (digest, False, exc))
             raise
-        self._remember(key, (True, value), req)
+        if remembered:
+            self._remember(peer, req.id, (digest, True, value))
         return value
 
-    def _remember(self, key, outcome, req):
-        if req.op in ("change", "do", "lease"):
-            self._replies[key] = outcome
-            while len(self._replies) > DUPLICATE_MEMORY:
-                self._replies.popitem(last=False)
+    def _remember(self, peer, rid, outcome):
+        mine = self._replies.setdefault(peer, OrderedDict())
+        self._replies.move_to_end(peer)
+        mine[rid] = outcome
+        while len(mine) > RETRY_MEMORY:
+            mine.popitem(last=False)
+        while len(self._replies) > RETRY_PEERS:
+            self._replies.popitem(last=False)
 
     def _dispatch(self, req: Request, now: float):
         op = req.op
@@ -314,9 +381,12 @@ class Device:
             self._lease_until = now + self.lease_time
             return {"token": token, "lease_time": self.lease_time}
         if action == "release":
-            if token is not None and token == self._lease_token:
-                self._lease_token = None
-                self._lease_until = -math.inf
+            if token is None or token != self._lease_token or now > self._lease_until:
+                raise LFAError("NotControlling", "no current control lease for this token", "client")
+            self._lease_token = None
+            self._lease_until = -math.inf
+            if self.state == "sliding":
+                self.engine.stop()  # nobody controls it any more: the stage stops, the loop holds F_n
             return {"released": True}
         raise LFAError("WrongType", f"lease action {action!r}: acquire, renew or release", "value")
 
@@ -406,14 +476,22 @@ class Device:
         self.fault = ""
 
     def _do_sim_load_scene(self, args):
-        name = self._arg("sim.load_scene", args, "scene")
+        if ("scene" in args) == ("toml" in args):
+            raise LFAError(
+                "WrongType", "sim.load_scene needs args.scene (a name) or args.toml (text)", "args"
+            )
         try:
-            self._load(name)
+            if "toml" in args:
+                text = self._arg("sim.load_scene", args, "toml")
+                scene = scenes.from_text(text, "from-client")
+            else:
+                scene = self.scene_by_name(self._arg("sim.load_scene", args, "scene"))
+            self._load(scene)
         except LfaSimError as exc:
             raise LFAError("RangeError", str(exc), "scene") from None
 
     def _do_sim_reset(self, args):
-        self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
+        self._load(self.scene)
 
     def _do_sim_inject_fault(self, args):
         self._trip(self._arg("sim.inject_fault", args, "text", "injected fault"))
@@ -455,23 +533,25 @@ class Device:
             elif before == "sliding" and np.any(flags & FLAG_STAGE_LIMIT):
                 self._trip("stage at its travel limit (home_stage sends it back)")
         out = {"seq": self.seq, "t0": block.t0, "rate": self.rate, "channels": channels, "state": self.state}
-        self.ring.append(out)
+        self.ring.append((self.seq, self.encode(out) if self.encode else out))
         self.seq += 1
         return out
 
     def fetch(self, args: dict):
-        """Blocks ``from_seq`` .. ``to_seq`` (inclusive) still in the ring."""
+        """Blocks ``from_seq`` .. ``to_seq`` (inclusive, at most 100) still in the ring, as kept."""
         a, b = args.get("from_seq"), args.get("to_seq")
         for key, v in (("from_seq", a), ("to_seq", b)):
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise LFAError("WrongType", f"{key} must be a whole number >= 0", key)
-        if b < a or b - a >= 100:
-            raise LFAError("RangeError", "to_seq must be from from_seq to from_seq + 99", "to_seq")
-        have = {blk["seq"]: blk for blk in self.ring}
-        missing = [s for s in range(a, b + 1) if s not in have]
-        if missing:
-            raise LFAError("RangeError", f"blocks {missing[0]}..{missing[-1]} are no longer kept", "from_seq")
-        return [have[s] for s in range(a, b + 1)]
+        if b < a or b - a >= FETCH_BLOCKS:
+            raise LFAError(
+                "RangeError", f"to_seq must be from from_seq to from_seq + {FETCH_BLOCKS - 1}", "to_seq"
+            )
+        if not self.ring or a < self.ring[0][0] or b > self.ring[-1][0]:
+            kept = f"{self.ring[0][0]}..{self.ring[-1][0]}" if self.ring else "none"
+            raise LFAError("RangeError", f"blocks {a}..{b} are not kept (kept: {kept})", "from_seq")
+        first = self.ring[0][0]
+        return [self.ring[s - first][1] for s in range(a, b + 1)]
 
 
 def _checked(name: str, q: Quantity, value, field: str):

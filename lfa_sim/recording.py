@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 
 import h5py
 import numpy as np
@@ -32,54 +33,90 @@ def _attrs(obj, **kw):
         obj.attrs[k] = v
 
 
+@dataclass(frozen=True)
+class About:
+    """Who writes a recording: the software and protocol versions, and the entries' title."""
+
+    software: str
+    protocol: str
+    title: str = ""
+
+
 class Recorder:
+    """Streams blocks into one file: an NXentry per session, whole seconds, SWMR, flushed.
+
+    A failure to write (a full disk, a vanished folder, a file-size limit) never raises out of
+    :meth:`add`: the recorder keeps what was fully written, trims the datasets back to it,
+    closes the file and sets :attr:`error`; the caller carries on without it.
+    """
+
     def __init__(
-        self, path, sample_rate, units: dict, scene: dict, software: str, protocol: str, title="",
-        parameter_units=None,
+        self, path, sample_rate, units: dict, scene: dict, about: About, parameter_units=None,
+        session: str | None = None,
     ):  # fmt: skip
-        """``units``: each channel's unit; ``parameter_units(path)``: the unit of a scene value
-        (``"springs.k_l"`` -> ``"N/m"``), from the schema (``lfa_sim.schema.units_of``)."""
-        unit_of = parameter_units or (lambda path: "1")
+        """``units``: each channel's unit; ``about``: who writes it; ``parameter_units(path)``: the
+        unit of a scene value (``"springs.k_l"`` -> ``"N/m"``), from the schema
+        (``lfa_sim.schema.units_of``); ``session``: the session the first blocks belong to
+        (another one starts a new entry)."""
         self.path = path
         self.rate = float(sample_rate)
         self.chunk = max(1, int(round(self.rate)))  # one second
         self.units = units
+        self.software = about.software
+        self.protocol = about.protocol
+        self.title = about.title
+        self.unit_of = parameter_units or (lambda path: "1")
+        self.error: str | None = None
+        self.entries: list[str] = []
+        self.session = session
+        self.written = 0  # samples written into the present entry
         self.f = h5py.File(path, "w", libver="latest")
+        self.f.attrs["default"] = "entry"  # NeXus: where a viewer finds the default plot
+        self.f.attrs["creator"] = self.software
+        self._entry(scene)
+        self.f.swmr_mode = True
+        self._reset_pending()
+
+    # -- layout -------------------------------------------------------------------------------
+    def _entry(self, scene: dict):
+        """A new NXentry (``entry``, ``entry_2``, ...) with its logs, calibration, sample, data, note."""
+        name = "entry" if not self.entries else f"entry_{len(self.entries) + 1}"
+        self.entries.append(name)
         f = self.f
-        f.attrs["default"] = "entry"  # NeXus: where a viewer finds the default plot
-        f.attrs["creator"] = software
-        entry = f.create_group("entry")
+        entry = f.create_group(name)
         _attrs(entry, NX_class="NXentry", default="data")
-        entry.create_dataset("title", data=title or f"lfa-sim {scene.get('name', '')}")
+        entry.create_dataset("title", data=self.title or f"lfa-sim {scene.get('name', '')}")
         entry.create_dataset("start_time", data=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        if self.session:
+            entry.create_dataset("session", data=self.session)
         inst = entry.create_group("instrument")
         _attrs(inst, NX_class="NXinstrument")
         inst.create_dataset("name", data="lateral force apparatus (simulated)")
         self.logs = {}
-        for name, unit in units.items():
-            log = inst.create_group(name)
+        for ch, unit in self.units.items():
+            log = inst.create_group(ch)
             _attrs(log, NX_class="NXlog")
-            dtype = np.uint16 if name == "flags" else np.float64
+            dtype = np.uint16 if ch == "flags" else np.float64
             v = log.create_dataset("value", shape=(0,), maxshape=(None,), chunks=(self.chunk,), dtype=dtype)
             v.attrs["units"] = unit
             t = log.create_dataset(
                 "time", shape=(0,), maxshape=(None,), chunks=(self.chunk,), dtype=np.float64
             )
             t.attrs["units"] = "s"
-            self.logs[name] = (v, t)
+            self.logs[ch] = (v, t)
         cal = inst.create_group("calibration")
         _attrs(cal, NX_class="NXparameters")
         for section in ("springs", "heads", "piezo", "loop", "daq"):
             for key, value in _flatten(scene.get(section, {}), section).items():
                 if isinstance(value, (int, float)) and not isinstance(value, bool):
                     ds = cal.create_dataset(key, data=value)
-                    ds.attrs["units"] = unit_of(key)
+                    ds.attrs["units"] = self.unit_of(key)
         sample = entry.create_group("sample")
         _attrs(sample, NX_class="NXsample")
         sample.create_dataset("name", data="polyester film (HMMM crosslinked), hard paraboloid tip")
         for key, value in scene.get("contact", {}).items():
             ds = sample.create_dataset(key, data=value)
-            ds.attrs["units"] = unit_of("contact." + key)
+            ds.attrs["units"] = self.unit_of("contact." + key)
         data = entry.create_group("data")
         _attrs(data, NX_class="NXdata", signal="lateral_force", axes="time")
         data["lateral_force"] = self.logs["lateral_force"][0]
@@ -91,21 +128,47 @@ class Recorder:
         note = entry.create_group("note")
         _attrs(note, NX_class="NXnote")
         note.create_dataset("type", data="application/json")
-        note.create_dataset(
-            "data",
-            data=json.dumps({"scene": scene, "software": software, "protocol": protocol}, default=float),
-        )
-        f.swmr_mode = True
-        self.pending = {name: [] for name in units}
+        meta = {"scene": scene, "software": self.software, "protocol": self.protocol, "session": self.session}
+        note.create_dataset("data", data=json.dumps(meta, default=float))
+        self.written = 0
+
+    def _reset_pending(self):
+        self.pending = {name: [] for name in self.units}
         self.pending_t = []
         self.t_start = None
         self.n_pending = 0
 
-    def add(self, t0: float, channels: dict):
-        """A block of samples from ``t0`` (s); whole seconds are written and flushed."""
+    def new_session(self, session: str, scene: dict):
+        """Blocks of another session follow: write what is pending, and start a new NXentry, whose
+        time axis starts at 0 again (a file's time axis never goes back within an entry)."""
+        if self.error:
+            return
+        self.flush()
+        if self.error:
+            return
+        try:
+            self.f.close()  # new groups cannot be made in SWMR mode: reopen to add the entry
+            self.f = h5py.File(self.path, "a", libver="latest")
+            self.session = session
+            self._entry(scene)
+            self.f.swmr_mode = True
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._fail(exc)
+        self._reset_pending()
+
+    # -- writing ------------------------------------------------------------------------------
+    def add(self, t0: float, channels: dict, session: str | None = None, scene: dict | None = None):
+        """A block of samples from ``t0`` (s); whole seconds are written and flushed.  A block of
+        another ``session`` starts a new entry (its ``scene`` given)."""
+        if self.error:
+            return
+        if session is not None and self.session is not None and session != self.session:
+            self.new_session(session, scene or {})
+        elif session is not None:
+            self.session = session
         n = next(iter(channels.values())).size
         if self.t_start is None:
-            self.t_start = t0
+            self.t_start = t0 - self.written / self.rate
         self.pending_t.append(t0 - self.t_start + np.arange(n) / self.rate)
         for name in self.units:
             self.pending[name].append(np.asarray(channels[name]))
@@ -114,24 +177,51 @@ class Recorder:
             self.flush()
 
     def flush(self):
-        if not self.n_pending:
+        """Write the pending samples; on a failure, trim back to what was written before, close."""
+        if not self.n_pending or self.error:
             return
         t = np.concatenate(self.pending_t)
-        for name, (v, tt) in self.logs.items():
-            x = np.concatenate(self.pending[name])
-            m = v.shape[0]
-            v.resize((m + x.size,))
-            v[m:] = x
-            tt.resize((m + x.size,))
-            tt[m:] = t
-            self.pending[name] = []
-        self.pending_t = []
-        self.n_pending = 0
-        self.f.flush()
+        m = self.written
+        try:
+            for _name, (v, tt) in self.logs.items():
+                v.resize((m + t.size,))
+                tt.resize((m + t.size,))
+            for name, (v, tt) in self.logs.items():
+                v[m:] = np.concatenate(self.pending[name])
+                tt[m:] = t
+            self.f.flush()
+            self.written = m + t.size
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._fail(exc, keep=m)
+        self._reset_pending()
+        if not self.error:
+            self.t_start = None
+
+    def _fail(self, exc, keep: int | None = None):
+        """Stop recording: the datasets back to ``keep`` samples (the last whole second), closed."""
+        self.error = f"recording to {self.path} stopped: {type(exc).__name__}: {exc}"
+        try:
+            if keep is not None:
+                for v, tt in self.logs.values():
+                    v.resize((keep,))
+                    tt.resize((keep,))
+            self.f.flush()
+        except Exception:  # noqa: BLE001 - the file is left as the library can leave it
+            pass
+        try:
+            self.f.close()
+        except Exception:  # noqa: BLE001
+            pass
 
     def close(self):
+        if self.error:
+            return
         self.flush()
-        self.f.close()
+        if not self.error:
+            try:
+                self.f.close()
+            except (OSError, RuntimeError) as exc:
+                self.error = f"recording to {self.path}: closing failed: {exc}"
 
 
 def _flatten(d, prefix):
@@ -144,13 +234,13 @@ def _flatten(d, prefix):
     return out
 
 
-def read(path) -> dict:
-    """Every channel of a recording: name -> array, plus "time" (s from the start)."""
+def read(path, entry: str = "entry") -> dict:
+    """Every channel of one entry of a recording: name -> array, plus "time" (s from its start)."""
     with h5py.File(path, "r", libver="latest", swmr=True) as f:
-        inst = f["entry/instrument"]
+        inst = f[entry]["instrument"]
         out = {name: inst[name]["value"][()] for name in inst if inst[name].attrs.get("NX_class") == "NXlog"}
         out["time"] = inst["lateral_force"]["time"][()]
     return out
 
 
-__all__ = ["Recorder", "read"]
+__all__ = ["About", "Recorder", "read"]

@@ -3,20 +3,36 @@
 Commands arrive on a ROUTER socket (clients use DEALER), data blocks leave on
 a PUB socket, paced to the wall clock (``--speed realtime``), N times faster,
 or as fast as the simulation runs (``max``).  Everything the instrument does
-is in the device object; here are only sockets, the clock and shutdown.
+is in the device object; here are only sockets, the clock, budgets and shutdown.
+
+The clock comes first.  Each turn of the loop handles requests for at most
+:data:`TURN_BUDGET` (or until the next block is due), then runs the clock, so
+that no traffic can stop the instrument's time or its data.  Every peer has a
+budget of handling time (:data:`PEER_RATE`, with a burst of :data:`PEER_BURST`),
+and all observers together one more (:data:`OBSERVERS_RATE`); a peer over it
+gets a short ``IsBusy`` reply without its request being unpacked.  The
+controller (the peer that uses the lease) has no such limit.  Request frames are
+refused before unpacking when longer than ``MAX_MESSAGE``, and a peer's queue is
+bounded (``RCVHWM``); fetched data not yet taken off the socket by a peer is
+bounded per peer and in all (:data:`FETCH_PEER`, :data:`FETCH_ALL`).
 
 Security: loopback binds need nothing.  Any other address needs CurveZMQ:
 the server's key pair and a folder of the public keys of the clients it
-admits (``lfa-sim keys`` makes them); an unlisted client cannot connect.
+admits (``lfa-sim keys`` makes them); an unlisted client cannot connect.  Keys
+given for a loopback bind are used too.  The folder is read again when it changes.
 """
 
 from __future__ import annotations
 
+import hashlib
 import ipaddress
 import os
+import re
 import signal
+import sys
 import time
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
 import lfa_protocol as P
@@ -26,6 +42,15 @@ from lfa_protocol import LFAError
 from .device import Device
 from .errors import ParameterError
 from .schema import units_of
+
+TURN_BUDGET = 0.01  # s of request handling per turn before the clock runs again
+PEER_RATE = 0.2  # s of handling time per wall second one peer may use (its share of a core)
+PEER_BURST = 0.05  # s: the most a peer may use at once
+OBSERVERS_RATE = 0.5  # s per s, all observers together
+FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its socket
+FETCH_ALL = 32 << 20  # ... and all peers together
+PEERS = 4096  # peers whose budgets are kept (the least recently heard from is forgotten)
+KEY_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 def is_loopback(endpoint: str) -> bool:
@@ -41,19 +66,45 @@ def is_loopback(endpoint: str) -> bool:
         return False
 
 
+def _tcp(endpoint: str, flag: str):
+    u = urlparse(endpoint)
+    try:
+        port = u.port
+    except ValueError:
+        port = None
+    if u.scheme != "tcp" or not u.hostname or port is None:
+        raise ParameterError(flag, endpoint, "tcp://HOST:PORT, e.g. tcp://127.0.0.1:5555 or tcp://[::1]:5555")
+    return u.hostname, port
+
+
 def data_endpoint_for(bind: str) -> str:
-    u = urlparse(bind)
-    if u.scheme != "tcp" or u.port is None:
-        raise ParameterError("--bind", bind, "tcp://HOST:PORT")
-    return f"tcp://{u.hostname}:{u.port + 1}"
+    """The data endpoint next to a command endpoint: the port + 1 (IPv6 hosts keep their brackets)."""
+    host, port = _tcp(bind, "--bind")
+    host = f"[{host}]" if ":" in host else host
+    return f"tcp://{host}:{port + 1}"
 
 
-def make_keys(folder: str, name: str) -> tuple[str, str]:
-    """A CurveZMQ key pair in ``folder``: ``NAME.key`` (public) and ``NAME.key_secret``."""
+def make_keys(folder: str, name: str, force: bool = False) -> tuple[str, str]:
+    """A CurveZMQ key pair in ``folder`` (made 0700): ``NAME.key`` (public) and ``NAME.key_secret``
+    (0600).  An existing pair is kept unless ``force``; ``name`` is letters, digits, ``_``, ``-``."""
     from zmq.auth import create_certificates
 
-    os.makedirs(folder, exist_ok=True)
-    return create_certificates(folder, name)
+    if not KEY_NAME.fullmatch(name):
+        raise ParameterError("--name", name, "1-64 letters, digits, '_' or '-' (a file name stem, no path)")
+    public = os.path.join(folder, f"{name}.key")
+    secret = os.path.join(folder, f"{name}.key_secret")
+    if not force and (os.path.exists(public) or os.path.exists(secret)):
+        raise ParameterError("--name", name, f"a name not yet used in {folder} (or --force to replace it)")
+    os.makedirs(folder, mode=0o700, exist_ok=True)
+    os.chmod(folder, 0o700)
+    old = os.umask(0o077)
+    try:
+        public, secret = create_certificates(folder, name)
+    finally:
+        os.umask(old)
+    os.chmod(secret, 0o600)
+    os.chmod(public, 0o644)
+    return public, secret
 
 
 @dataclass(frozen=True)
@@ -69,131 +120,338 @@ class ServeOptions:
     server_key: str | None = None  # CurveZMQ: the server's NAME.key_secret
     client_keys: str | None = None  # CurveZMQ: the folder of admitted public keys
     record: str | None = None  # an HDF5 file to record every block into
+    overwrite: bool = False  # replace an existing recording file
+    scene_dirs: tuple = ()  # folders of scenes sim.load_scene may name
+    verbose: bool = False  # log requests and state changes on stderr
+    log: object = field(default=None, compare=False)  # where lines go (default: stderr)
+
+
+@dataclass
+class Peer:
+    """What the server knows of one peer: its budget, whether it controls, its fetches in flight."""
+
+    tokens: float = PEER_BURST
+    stamp: float = 0.0
+    token: str | None = None  # the lease token it used last
+    fetches: list = field(default_factory=list)  # (tracker, bytes)
+
+    def in_flight(self) -> int:
+        self.fetches = [(t, n) for t, n in self.fetches if not t.done]
+        return sum(n for _, n in self.fetches)
 
 
 class Server:
     def __init__(self, options: ServeOptions | None = None, **kw):
         o = options if options is not None else ServeOptions(**kw)
-        scene, bind, data_bind, speed = o.scene, o.bind, o.data_bind, o.speed
-        lease_time, block_seconds, record = o.lease_time, o.block_seconds, o.record
-        server_key, client_keys = o.server_key, o.client_keys
-        if not (speed == float("inf") or speed > 0):
-            raise ParameterError("--speed", speed, "realtime, a factor > 0, or max")
-        self.speed = speed
-        self.bind = bind
-        self.data_bind = data_bind or data_endpoint_for(bind)
-        self.ctx = zmq.Context()
-        self.auth = None
-        secure = not (is_loopback(bind) and is_loopback(self.data_bind))
-        if secure and not (server_key and client_keys):
+        self.o = o
+        self._log = o.log or (lambda line: print(line, file=sys.stderr, flush=True))
+        if not (o.speed == float("inf") or 0.01 <= o.speed <= 1e4):
+            raise ParameterError("--speed", o.speed, "realtime, a factor from 0.01 to 10000, or max")
+        self.bind = o.bind
+        _tcp(o.bind, "--bind")
+        self.data_bind = o.data_bind or data_endpoint_for(o.bind)
+        _tcp(self.data_bind, "--data-bind")
+        if o.record and os.path.exists(o.record) and not o.overwrite:
+            raise ParameterError("--record", o.record, "a file that does not exist yet (or --overwrite)")
+        curve = bool(o.server_key or o.client_keys)
+        if curve and not (o.server_key and o.client_keys):
+            raise ParameterError("--client-keys", o.client_keys, "--server-key and --client-keys together")
+        if not (is_loopback(o.bind) and is_loopback(self.data_bind)) and not curve:
             raise ParameterError(
                 "--bind",
-                bind,
+                o.bind,
                 "a loopback address, or --server-key and --client-keys (CurveZMQ) for any other",
             )
+        # the instrument first (its tick loop compiled or loaded): "serving" means answering
+        self._log(_loading_notice())
+        tick = time.monotonic()
+        self.device = Device(
+            o.scene, lease_time=o.lease_time, block_seconds=o.block_seconds, now=time.monotonic(),
+            scene_dirs=o.scene_dirs, encode=self._encode_block,
+        )  # fmt: skip
+        self.loaded_seconds = time.monotonic() - tick
+        self.device.time_scale = o.speed
+        self.ctx = zmq.Context()
+        self.auth = None
         self.router = self.ctx.socket(zmq.ROUTER)
         self.pub = self.ctx.socket(zmq.PUB)
+        self._configure_sockets(curve)
+        try:
+            self.router.bind(o.bind)
+        except zmq.ZMQError as exc:
+            self._close_sockets()
+            raise ParameterError("--bind", o.bind, f"an endpoint this machine can bind ({exc})") from None
+        try:
+            self.pub.bind(self.data_bind)
+        except zmq.ZMQError as exc:
+            self._close_sockets()
+            raise ParameterError(
+                "--data-bind", self.data_bind, f"an endpoint this machine can bind ({exc})"
+            ) from None
+        self.recorder = None
+        if o.record:
+            self._start_recording(o.record)
+        self.peers: OrderedDict = OrderedDict()
+        self.observers = Peer(tokens=OBSERVERS_RATE)
+        self.running = True
+        self._keys_stamp = self._folder_stamp(o.client_keys)
+        self._state = self.device.state
+
+    # -- set-up ---------------------------------------------------------------------------------
+    def _configure_sockets(self, curve: bool):
         for s in (self.router, self.pub):
             s.setsockopt(zmq.LINGER, 100)
-        self.router.setsockopt(zmq.MAXMSGSIZE, P.MAX_MESSAGE + 4096)
-        self.router.setsockopt(zmq.ROUTER_MANDATORY, 0)
+            if ":" in (urlparse(self.o.bind).hostname or "") or ":" in (
+                urlparse(self.data_bind).hostname or ""
+            ):
+                s.setsockopt(zmq.IPV6, 1)
+        r = self.router
+        r.setsockopt(zmq.MAXMSGSIZE, P.MAX_MESSAGE + 1024)  # per frame: longer ones drop the peer
+        r.setsockopt(zmq.RCVHWM, 64)  # frames queued per peer: a flood waits in its TCP buffers
+        r.setsockopt(zmq.SNDHWM, 256)  # replies queued per peer; past it, a peer that never reads loses them
+        r.setsockopt(zmq.RCVBUF, 1 << 18)
+        r.setsockopt(zmq.ROUTER_MANDATORY, 0)
         # at most 100 blocks queued per subscriber, and a kernel buffer of a few blocks: a slow
         # subscriber then loses blocks (visibly, and fetchable from the ring) instead of
         # piling up tens of MB in socket buffers
         self.pub.setsockopt(zmq.SNDHWM, 100)
         self.pub.setsockopt(zmq.SNDBUF, 1 << 16)
-        if secure:
+        if curve:
             from zmq.auth import load_certificate
             from zmq.auth.thread import ThreadAuthenticator
 
+            try:
+                public, secret = load_certificate(self.o.server_key)
+            except (OSError, ValueError) as exc:
+                raise ParameterError(
+                    "--server-key", self.o.server_key, f"a NAME.key_secret file ({exc})"
+                ) from None
+            if not secret:
+                raise ParameterError(
+                    "--server-key", self.o.server_key, "the secret key file, NAME.key_secret"
+                )
+            if not os.path.isdir(self.o.client_keys):
+                raise ParameterError("--client-keys", self.o.client_keys, "a folder of public NAME.key files")
             self.auth = ThreadAuthenticator(self.ctx)
             self.auth.start()
-            self.auth.configure_curve(domain="*", location=client_keys)
-            public, secret = load_certificate(server_key)
+            self.auth.configure_curve(domain="*", location=self.o.client_keys)
             for s in (self.router, self.pub):
                 s.curve_secretkey = secret
                 s.curve_publickey = public
                 s.curve_server = True
-        self.router.bind(bind)
-        self.pub.bind(self.data_bind)
-        self.device = Device(scene, lease_time=lease_time, block_seconds=block_seconds, now=time.monotonic())
-        self.device.time_scale = speed
-        self.recorder = None
-        if record:
-            from . import __version__
-            from .recording import Recorder
 
-            info = self.device.identify()
-            self.recorder = Recorder(
-                record, info["sample_rate"], info["channels"], self.device.scene.as_dict(),
-                f"lfa-sim {__version__}", P.VERSION, title=f"lfa-sim serve {self.device.scene.name}",
-                parameter_units=units_of,
-            )  # fmt: skip
-        self.running = True
+    @staticmethod
+    def _folder_stamp(folder):
+        if not folder or not os.path.isdir(folder):
+            return None
+        names = sorted(os.listdir(folder))
+        return (os.stat(folder).st_mtime_ns, tuple(names))
 
-    def _reply(self, ident, frame):
+    def _reload_keys(self):
+        """The admitted clients' folder changed: read it again (a removed key is no longer admitted)."""
+        if not self.auth:
+            return
+        stamp = self._folder_stamp(self.o.client_keys)
+        if stamp != self._keys_stamp:
+            self._keys_stamp = stamp
+            self.auth.configure_curve(domain="*", location=self.o.client_keys)
+            self._log(f"lfa-sim: client keys read again from {self.o.client_keys}")
+
+    def _start_recording(self, path):
+        from . import __version__
+        from .recording import About, Recorder
+
+        dev = self.device
+        info = dev.identify()
+        about = About(f"lfa-sim {__version__}", P.VERSION, title=f"lfa-sim serve {dev.scene.name}")
+        self.recorder = Recorder(
+            path, info["sample_rate"], info["channels"], dev.scene.as_dict(), about,
+            parameter_units=units_of, session=dev.session,
+        )  # fmt: skip
+        dev.recording = {"file": path, "entry": "entry", "error": ""}
+
+    def _encode_block(self, blk: dict) -> bytes:
+        """What the device's ring keeps of a block: its frame as published."""
+        return P.encode_block(
+            self.device.session, blk["seq"], blk["t0"], blk["rate"], blk["channels"], blk["state"]
+        )
+
+    # -- requests -------------------------------------------------------------------------------
+    def _peer(self, ident: bytes, now: float) -> Peer:
+        p = self.peers.get(ident)
+        if p is None:
+            p = self.peers[ident] = Peer(stamp=now)
+            while len(self.peers) > PEERS:
+                self.peers.popitem(last=False)
+        else:
+            self.peers.move_to_end(ident)
+            p.tokens = min(PEER_BURST, p.tokens + (now - p.stamp) * PEER_RATE)
+            p.stamp = now
+        return p
+
+    def _is_controller(self, p: Peer) -> bool:
+        return p.token is not None and p.token == self.device.lease_token
+
+    def _reply(self, ident, frame, track=False):
         try:
+            if track:
+                return self.router.send_multipart([ident, frame], zmq.NOBLOCK, copy=False, track=True)
             self.router.send_multipart([ident, frame], zmq.NOBLOCK)
         except zmq.ZMQError:
-            pass  # the client went away
+            pass  # the client went away, or does not read its replies
+        return None
 
     def _handle(self, frames, now):
-        ident = frames[0]
+        ident = frames[0].bytes
+        p = self._peer(ident, now)
+        controller = self._is_controller(p)
+        if not controller:
+            self.observers.tokens = min(
+                OBSERVERS_RATE, self.observers.tokens + (now - self.observers.stamp) * OBSERVERS_RATE
+            )
+            self.observers.stamp = now
+            if p.tokens < 0.0 or self.observers.tokens < 0.0:
+                busy = LFAError(
+                    "IsBusy", "too many requests: this client is over its share of the instrument"
+                )
+                self._reply(ident, P.encode_reply(None, error=busy))
+                return
+        tick = time.perf_counter()
+        try:
+            self._answer(ident, frames, p, now)
+        finally:
+            spent = time.perf_counter() - tick
+            if not controller:
+                p.tokens -= spent
+                self.observers.tokens -= spent
+
+    def _answer(self, ident, frames, p: Peer, now):
         if len(frames) != 2:
             self._reply(ident, P.encode_reply(None, error=P.ProtocolError("a request is one frame")))
             return
-        frame = frames[1]
+        frame = frames[1].bytes
         try:
             req = P.decode_request(frame)
         except LFAError as exc:
-            self._reply(ident, P.encode_reply(P.request_id_of(frame), error=exc))
+            self._reply(ident, P.encode_reply(getattr(exc, "request_id", None), error=exc))
+            return
+        if self.o.verbose:
+            self._log(f"lfa-sim: {ident.hex()[:8]} {req.op} {req.name or ''}".rstrip())
+        if req.op == "fetch":
+            self._fetch(ident, req, p, now, frame)
             return
         try:
-            value = self.device.handle(req, now, peer=ident)
+            value = self.device.handle(req, now, peer=ident, digest=_digest(frame))
+            if req.client is not None and req.client == self.device.lease_token:
+                p.token = req.client  # it controls: no budget limits
+            if req.op == "lease" and isinstance(value, dict) and "token" in value:
+                p.token = value["token"]
             if req.op == "identify":
                 value = dict(value, data_endpoint=self.data_bind)
             out = P.encode_reply(req.id, value)
         except LFAError as exc:
             out = P.encode_reply(req.id, error=exc)
-        except Exception as exc:  # the server never dies of a request
+        except Exception as exc:  # noqa: BLE001 - the server never dies of a request
             out = P.encode_reply(req.id, error=LFAError("HardwareError", f"{type(exc).__name__}: {exc}"))
         self._reply(ident, out)
 
+    def _fetch(self, ident, req, p: Peer, now, frame):
+        """``fetch`` spliced from the ring's frames; refused while this peer (or all peers) has too
+        much fetched data it has not read off its socket."""
+        mine = p.in_flight()
+        total = sum(q.in_flight() for q in self.peers.values() if q.fetches)
+        if mine > FETCH_PEER or total > FETCH_ALL:
+            who = "this client" if mine > FETCH_PEER else "the clients"
+            err = LFAError(
+                "IsBusy", f"{(mine if mine > FETCH_PEER else total) / 2**20:.0f} MiB fetched by {who} "
+                "is still waiting to be read; read the replies first", "args",
+            )  # fmt: skip
+            self._reply(ident, P.encode_reply(req.id, error=err))
+            return
+        try:
+            frames = self.device.handle(req, now, peer=ident, digest=_digest(frame))
+            out = P.encode_blocks_reply(req.id, frames)
+        except LFAError as exc:
+            self._reply(ident, P.encode_reply(req.id, error=exc))
+            return
+        tracker = self._reply(ident, out, track=True)
+        if tracker is not None and not tracker.done:
+            p.fetches.append((tracker, len(out)))
+
+    def _serve_requests(self, until: float):
+        """Requests, until none is waiting or ``until`` (monotonic s) has come."""
+        while True:
+            try:
+                frames = self.router.recv_multipart(zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                return
+            self._handle(frames, time.monotonic())
+            if time.monotonic() >= until:
+                return
+
+    # -- the clock ------------------------------------------------------------------------------
+    def _produce(self):
+        dev = self.device
+        session = dev.session
+        blk = dev.advance()
+        frame = dev.ring[-1][1]
+        if self.recorder and not self.recorder.error:
+            self.recorder.add(blk["t0"], blk["channels"], session=dev.session, scene=dev.scene.as_dict())
+            if self.recorder.error:
+                self._log(f"lfa-sim: {self.recorder.error}; serving goes on without it")
+                dev.recording = dict(dev.recording, error=self.recorder.error)
+            elif dev.recording and self.recorder.entries[-1] != dev.recording["entry"]:
+                dev.recording = dict(dev.recording, entry=self.recorder.entries[-1])
+        if dev.session != session:  # the block's engine failed and a new session began
+            frame = self._encode_block(blk)
+        try:
+            self.pub.send_multipart([P.TOPIC_DATA, frame], zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            pass  # a slow subscriber loses it live; it can fetch it from the ring
+        if self.o.verbose and dev.state != self._state:
+            self._log(
+                f"lfa-sim: state {self._state} -> {dev.state}" + (f" ({dev.fault})" if dev.fault else "")
+            )
+        self._state = dev.state
+
     def run(self):
         dev = self.device
-        next_due = time.monotonic()
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
+        scale = None
+        next_due = time.monotonic()
+        behind_logged = -1e9
+        keys_checked = time.monotonic()
         while self.running:
-            scale = dev.time_scale  # sim.time_scale may change it
-            block_wall = dev.block_seconds / scale if scale != float("inf") else 0.0
             now = time.monotonic()
-            wait = max(0.0, next_due - now)
-            events = dict(poller.poll(int(wait * 1000) if block_wall else 0))
-            if self.router in events:
-                for _ in range(1000):  # everything waiting, then back to the clock
-                    try:
-                        frames = self.router.recv_multipart(zmq.NOBLOCK)
-                    except zmq.Again:
-                        break
-                    self._handle(frames, time.monotonic())
+            if dev.time_scale != scale:  # a new pace (sim.time_scale) applies from now
+                scale = dev.time_scale
+                block_wall = dev.block_seconds / scale if scale != float("inf") else 0.0
+                next_due = now
+            wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
+            if poller.poll(int(wait * 1000) if block_wall else 0):
+                self._serve_requests(min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
             dev.check_lease(now)
             if now >= next_due:
-                blk = dev.advance()
-                if self.recorder:
-                    self.recorder.add(blk["t0"], blk["channels"])
-                frame = P.encode_block(dev.session, blk["seq"], blk["t0"], blk["rate"], blk["channels"])
-                try:
-                    self.pub.send_multipart([P.TOPIC_DATA, frame], zmq.NOBLOCK)
-                except zmq.Again:
-                    pass  # a slow subscriber loses it live; it can fetch it from the ring
+                self._produce()
                 next_due = max(next_due + block_wall, now - 5 * block_wall)
+                if block_wall and now - next_due > 1.0 and now - behind_logged > 10.0:
+                    self._log(f"lfa-sim: cannot keep {scale:g}x real time with this scene: it falls behind")
+                    behind_logged = now
+            if now - keys_checked > 2.0:
+                self._reload_keys()
+                keys_checked = now
         self.close()
 
     def close(self):
         if self.recorder:
             self.recorder.close()
+            if self.recorder.error:
+                self._log(f"lfa-sim: {self.recorder.error}")
+        self._close_sockets()
+
+    def _close_sockets(self):
         for s in (self.router, self.pub):
             s.close(linger=100)
         if self.auth:
@@ -201,12 +459,36 @@ class Server:
         self.ctx.term()
 
 
-def serve(**kw):
-    srv = Server(**kw)
+def _digest(frame: bytes) -> bytes:
+    return hashlib.blake2b(frame, digest_size=16).digest()
+
+
+def _loading_notice() -> str:
+    from . import _cache
+
+    folder = _cache.cache_dir()
+    cached = os.path.isdir(folder) and any(n.startswith("ticks.ticks") for n in os.listdir(folder))
+    if cached:
+        return "lfa-sim: loading the instrument"
+    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 20-40 s)"
+
+
+def serve(options: ServeOptions | None = None, **kw):
+    srv = Server(options, **kw)
 
     def stop(*_):
         srv.running = False
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a file-size limit is an error to report, not a kill
+    o = srv.o
+    rec = f", recording to {o.record}" if o.record else ""
+    srv._log(
+        f"lfa-sim serving {o.scene} on {srv.bind} (data on {srv.data_bind}), speed "
+        f"{'max' if o.speed == float('inf') else f'{o.speed:g}x'}{rec}; Ctrl-C stops"
+    )
     srv.run()
+    if o.record:
+        srv._log(f"lfa-sim: stopped; {o.record} is closed")

@@ -65,14 +65,12 @@ class RunWriter:
         if self.ext in (".h5", ".hdf5"):
             from lfa_protocol import VERSION
 
-            from .recording import Recorder
+            from .recording import About, Recorder
 
             rate = sc.nominal.daq.sample_rate
             software = f"lfa-sim {__version__}"
-            self.rec = Recorder(
-                path, rate, units, sc.as_dict(), software, VERSION, title=f"lfa-sim run {sc.name}",
-                parameter_units=schema.units_of,
-            )  # fmt: skip
+            about = About(software, VERSION, title=f"lfa-sim run {sc.name}")
+            self.rec = Recorder(path, rate, units, sc.as_dict(), about, parameter_units=schema.units_of)
         elif self.ext == ".csv":
             self.fh = open(path, "w")
             self.header = False
@@ -97,6 +95,8 @@ class RunWriter:
     def close(self):
         if self.ext in (".h5", ".hdf5"):
             self.rec.close()
+            if self.rec.error:
+                raise OSError(self.rec.error)
         elif self.ext == ".csv":
             self.fh.close()
         elif self.blocks:

@@ -1,8 +1,8 @@
 """lfa_driver: the client an acquisition script uses to drive a lateral force apparatus.
 
-It speaks lfa-zmq/1.0 (``lfa_protocol``) and depends on pyzmq, msgpack and
-numpy only; it cannot tell a simulated instrument from a real one except by
-asking (``identify()["simulated"]``)::
+It speaks lfa-zmq (``lfa_protocol``) and depends on pyzmq, msgpack and numpy
+only; it cannot tell a simulated instrument from a real one except by asking
+(``identify()["simulated"]``)::
 
     from lfa_driver import LFA
     with LFA("tcp://127.0.0.1:5555") as lfa:
@@ -14,15 +14,23 @@ asking (``identify()["simulated"]``)::
             lfa.stop()
             lfa.retract()
 
-Commands go over a DEALER socket with a timeout and retries; a retry carries
-the same request id, so the instrument never runs a command twice.  Error
-replies are raised as :class:`LFAError` with the protocol's error class.
+Commands go over a DEALER socket.  Every call has a deadline, ``timeout``
+seconds, within which the request is sent again (with the same id, so the
+instrument never runs a command twice) if no answer comes; after it, the call
+raises.  It never hangs and never hides: an error reply is raised as
+:class:`LFAError` with the protocol's error class, and the driver's own
+findings as its subclasses: :class:`NoServer` (nothing answers at the
+endpoint), :class:`LeaseLost` (the control lease lapsed or was taken),
+:class:`SessionChanged` (the instrument began a new session: a new scene, a
+reset, a restart), :class:`InstrumentFault` (an interlock tripped) and
+:class:`StateChanged` (the instrument left the state an acquisition needs).
 """
 
 from __future__ import annotations
 
 import itertools
 import os
+import re
 import threading
 import time
 from contextlib import contextmanager
@@ -32,7 +40,45 @@ import numpy as np
 import zmq
 from lfa_protocol import LFAError
 
-__all__ = ["LFA", "LFAError"]
+__all__ = ["LFA", "LFAError", "NoServer", "LeaseLost", "SessionChanged", "InstrumentFault", "StateChanged"]
+
+ENDPOINT = re.compile(r"(tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}|ipc://.+|inproc://.+)")
+
+
+class NoServer(LFAError):
+    """No instrument answers at the endpoint within the deadline."""
+
+    def __init__(self, text: str):
+        super().__init__("Timeout", text)
+
+
+class LeaseLost(LFAError):
+    """This client held the control lease and no longer does."""
+
+    def __init__(self, text: str):
+        super().__init__("NotControlling", text)
+
+
+class SessionChanged(LFAError):
+    """The instrument began a new session (a new scene, a reset, a restart): data of the old
+    one cannot continue into it."""
+
+    def __init__(self, text: str):
+        super().__init__("SessionChanged", text)
+
+
+class InstrumentFault(LFAError):
+    """An interlock tripped: the fault is latched until a controller clears it."""
+
+    def __init__(self, text: str):
+        super().__init__("Fault", text)
+
+
+class StateChanged(LFAError):
+    """The instrument left the state an acquisition began in."""
+
+    def __init__(self, text: str):
+        super().__init__("IsBusy", text)
 
 
 class LFA:
@@ -46,12 +92,21 @@ class LFA:
         server_public_key: str | None = None,
         client_key: str | None = None,
     ):
-        """``server_public_key`` (the server's public ``NAME.key`` file) and ``client_key``
-        (this client's ``NAME.key_secret``) switch on CurveZMQ, which a server on a
-        non-loopback address requires (``lfa-sim keys`` makes the files)."""
+        """``timeout``: the deadline of every call (s); ``retries``: how often a request is sent
+        again within it.  ``server_public_key`` (the server's public ``NAME.key`` file) and
+        ``client_key`` (this client's ``NAME.key_secret``) switch on CurveZMQ, which a server on
+        a non-loopback address requires (``lfa-sim keys`` makes the files)."""
+        if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
+            raise LFAError(
+                "WrongType",
+                f"endpoint {endpoint!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:5555",
+                "endpoint",
+            )
+        if not (isinstance(timeout, (int, float)) and 0 < timeout < 1e6):
+            raise LFAError("RangeError", f"timeout {timeout!r}: expected a number of seconds > 0", "timeout")
         self.endpoint = endpoint
         self.timeout = float(timeout)
-        self.retries = int(retries)
+        self.retries = max(0, int(retries))
         self._curve = None
         if server_public_key or client_key:
             from zmq.auth import load_certificate
@@ -62,12 +117,19 @@ class LFA:
                 )
             server_public, _ = load_certificate(server_public_key)
             public, secret = load_certificate(client_key)
+            if not secret:
+                raise LFAError(
+                    "WrongType", f"{client_key}: not a secret key file (NAME.key_secret)", "client_key"
+                )
             self._curve = (server_public, public, secret)
         self._ctx = zmq.Context.instance()
         self._sock = self._connect()
         self._ids = itertools.count(int.from_bytes(os.urandom(4), "little"))
         self._token: str | None = None
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # one request at a time on the command socket
+        self._lease_lock = threading.RLock()  # control() across threads and nested calls
+        self._lease_depth = 0
+        self._lease_lost: str | None = None  # why the heartbeat lost the lease, raised on the next call
         self._heartbeat: threading.Thread | None = None
         self._stop_heartbeat = threading.Event()
 
@@ -80,12 +142,24 @@ class LFA:
         s = self._secure(self._ctx.socket(zmq.DEALER))
         s.setsockopt(zmq.LINGER, 100)
         s.setsockopt(zmq.MAXMSGSIZE, P.MAX_BLOCK + 4096)
+        s.setsockopt(zmq.IMMEDIATE, 1)  # queue only to a connection that completed its handshake
         s.connect(self.endpoint)
         return s
 
-    # -- plumbing ------------------------------------------------------------------
+    # -- plumbing ------------------------------------------------------------------------------
+    def _no_server(self, op: str) -> NoServer:
+        hint = " (or its CurveZMQ keys do not match ours)" if self._curve else ""
+        return NoServer(
+            f"no server answering at {self.endpoint} within {self.timeout:g} s to {op}{hint}: "
+            "is `lfa-sim serve` running there?"
+        )
+
     def request(self, op: str, name=None, value=None, args=None, sock=None, token=None):
-        """One request, answered or raised; retried with the same id on timeout."""
+        """One request, answered or raised within ``timeout``; resent with the same id meanwhile."""
+        if self._lease_lost and sock is None and self._token is not None:
+            why, self._lease_lost = self._lease_lost, None
+            self._token = None
+            raise LeaseLost(why)
         rid = next(self._ids)
         client = token if token is not None else self._token
         frame = P.encode_request(
@@ -93,26 +167,36 @@ class LFA:
         )
         own = sock is None
         sock = sock or self._sock
+        deadline = time.monotonic() + self.timeout
+        interval = self.timeout / (self.retries + 1)
         with self._lock if own else _nolock():
-            for _ in range(self.retries + 1):
-                sock.send(frame)
-                deadline = time.monotonic() + self.timeout
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if not sock.poll(int(min(left, interval) * 1000) + 1, zmq.POLLOUT):
+                    continue  # not connected (yet): nowhere to send it
+                try:
+                    sock.send(frame, zmq.NOBLOCK)
+                except zmq.Again:
+                    continue
+                resend = min(deadline, time.monotonic() + interval)
                 while True:
-                    left = deadline - time.monotonic()
+                    left = resend - time.monotonic()
                     if left <= 0 or not sock.poll(int(left * 1000) + 1):
                         break
                     msg = P.decode_reply(sock.recv())
                     if msg["id"] != rid:
-                        continue  # a late answer to an earlier, retried request
+                        continue  # a late answer to an earlier request
                     if not msg["ok"]:
                         raise P.error_from_reply(msg)
                     return msg.get("value")
-        raise LFAError("Timeout", f"no reply to {op} from {self.endpoint} within {self.timeout:g} s")
+        raise self._no_server(op)
 
     def close(self):
         self._stop_heartbeat.set()
         if self._heartbeat:
-            self._heartbeat.join(timeout=2.0)
+            self._heartbeat.join(timeout=self.timeout + 1.0)
         if self._token:
             try:
                 self.request("lease", value="release")
@@ -127,7 +211,7 @@ class LFA:
     def __exit__(self, *exc):
         self.close()
 
-    # -- the instrument ------------------------------------------------------------
+    # -- the instrument ------------------------------------------------------------------------
     def identify(self) -> dict:
         return self.request("identify")
 
@@ -146,47 +230,73 @@ class LFA:
     def do(self, command: str, **args):
         return self.request("do", name=command, args=args)
 
+    @property
+    def controlling(self) -> bool:
+        """This client holds the control lease (as far as it knows: a lapse shows on the next call)."""
+        return self._token is not None and self._lease_lost is None
+
     @contextmanager
     def control(self):
-        """Hold the control lease for the block, renewed by heartbeats in the background."""
-        lease = self.request("lease", value="acquire")
-        self._token = lease["token"]
-        period = float(lease["lease_time"]) / 4.0
+        """Hold the control lease for the block, renewed by heartbeats in the background.
+
+        Re-entrant and thread-safe: nested or concurrent ``control()`` blocks of this client
+        share one lease, released when the last of them ends.
+        """
+        with self._lease_lock:
+            if self._lease_depth == 0:
+                self._lease_lost = None
+                lease = self.request("lease", value="acquire")
+                self._token = lease["token"]
+                self._start_heartbeat(float(lease["lease_time"]) / 4.0)
+            self._lease_depth += 1
+        try:
+            yield self
+        finally:
+            with self._lease_lock:
+                self._lease_depth -= 1
+                if self._lease_depth == 0:
+                    self._stop_heartbeat.set()
+                    if self._heartbeat:
+                        self._heartbeat.join(timeout=self.timeout + 1.0)
+                    self._heartbeat = None
+                    lost = self._lease_lost
+                    self._lease_lost = None
+                    try:
+                        if not lost:
+                            self.request("lease", value="release")
+                    except LFAError:
+                        pass
+                    finally:
+                        self._token = None
+
+    def _start_heartbeat(self, period: float):
         self._stop_heartbeat.clear()
+        token = self._token
 
         def beat():
             s = self._connect()
             try:
                 while not self._stop_heartbeat.wait(period):
                     try:
-                        self.request("lease", value="renew", sock=s, token=self._token)
-                    except LFAError:
-                        pass
+                        self.request("lease", value="renew", sock=s, token=token)
+                    except LFAError as exc:
+                        self._lease_lost = f"the control lease was lost: {exc}"
+                        return
             finally:
                 s.close(linger=0)
 
         self._heartbeat = threading.Thread(target=beat, name="lfa-heartbeat", daemon=True)
         self._heartbeat.start()
-        try:
-            yield self
-        finally:
-            self._stop_heartbeat.set()
-            self._heartbeat.join(timeout=2.0)
-            self._heartbeat = None
-            try:
-                self.request("lease", value="release")
-            finally:
-                self._token = None
 
     def wait_for(self, state: str, timeout: float = 60.0, poll: float = 0.02):
-        """Block until the instrument reports ``state`` (or raise on a fault or timeout)."""
+        """Block until the instrument reports ``state``; raise on a fault, a lost lease or a timeout."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             st = self.status()
             if st["state"] == state:
                 return st
             if st["state"] == "fault" and state != "fault":
-                raise LFAError("Fault", st["fault"])
+                raise InstrumentFault(st["fault"])
             time.sleep(poll)
         raise LFAError("Timeout", f"the instrument did not reach {state!r} within {timeout:g} s")
 
@@ -207,10 +317,16 @@ class LFA:
         self.do("retract")
         return self.wait_for("idle", timeout)
 
-    # -- data ----------------------------------------------------------------------
-    def stream(self, timeout: float | None = None):
-        """Blocks as they are published: ``(block, gap)`` with ``gap`` the number of blocks missed."""
-        info = self.identify()  # the current session: a new scene restarts the sequence
+    # -- data ----------------------------------------------------------------------------------
+    def stream(self, timeout: float | None = None, session: str | None = None):
+        """Blocks as they are published: ``(block, gap)`` with ``gap`` the number of blocks missed.
+
+        Each block must come within ``timeout`` (s; default the driver's), or :class:`LFAError`
+        ``Timeout`` is raised; a block of another session than ``session`` (default: the one
+        current when the stream starts) raises :class:`SessionChanged`.
+        """
+        info = self.identify()
+        session = session or info["session"]
         sub = self._secure(self._ctx.socket(zmq.SUB))
         sub.setsockopt(zmq.LINGER, 0)
         sub.setsockopt(zmq.RCVHWM, 100_000)
@@ -222,43 +338,61 @@ class LFA:
         try:
             while True:
                 if not sub.poll(int(t_out * 1000)):
-                    raise LFAError("Timeout", f"no data block within {t_out:g} s")
-                topic, frame = sub.recv_multipart()
+                    raise LFAError(
+                        "Timeout", f"no data block from {info['data_endpoint']} within {t_out:g} s"
+                    )
+                _topic, frame = sub.recv_multipart()
                 blk = P.decode_block(frame)
-                if blk["session"] != info["session"]:
-                    continue
+                if blk["session"] != session:
+                    raise SessionChanged(
+                        f"the instrument began a new session ({blk['session']}, was {session}): "
+                        "a new scene, a reset or a restart"
+                    )
                 gap = 0 if last is None else blk["seq"] - last - 1
                 last = blk["seq"]
                 yield blk, gap
         finally:
             sub.close(linger=0)
 
-    def acquire(self, seconds: float) -> dict:
+    def acquire(self, seconds: float, allow_state_change: bool = False) -> dict:
         """Exactly ``round(seconds * rate)`` consecutive samples, every channel plus "time".
 
-        Blocks the live stream dropped are fetched from the instrument's ring;
-        if they are gone, :class:`LFAError` is raised: never partial data.
+        Blocks the live stream dropped are fetched from the instrument's ring; if they are gone,
+        :class:`LFAError` is raised: never partial data.  The acquisition raises
+        :class:`InstrumentFault` if a fault latches, :class:`StateChanged` if the instrument
+        leaves the state it began in (unless ``allow_state_change``), :class:`LeaseLost` if this
+        client controlled it and lost the lease, and :class:`SessionChanged` for a new session.
         """
         info = self.identify()
         rate = float(info["sample_rate"])
-        need = int(round(seconds * rate))
+        need = int(round(seconds * rate)) if isinstance(seconds, (int, float)) else 0
         if need < 1:
             raise LFAError("RangeError", f"seconds = {seconds!r}: at least one sample", "seconds")
+        controlling = self._token is not None
         parts = []
         have = 0
-        first_seq = None
         next_seq = None
-        for blk, _gap in self.stream():
-            if first_seq is None:
-                first_seq = next_seq = blk["seq"]
+        state0 = None
+        for blk, _gap in self.stream(session=info["session"]):
+            if controlling and (self._lease_lost or self._token is None):
+                raise LeaseLost(self._lease_lost or "the control lease was released during the acquisition")
+            if next_seq is None:
+                next_seq = blk["seq"]
             if blk["seq"] < next_seq:
                 continue
+            got = [blk]
             if blk["seq"] > next_seq:  # fetch what the live stream dropped
                 missed = self.request("fetch", args={"from_seq": next_seq, "to_seq": blk["seq"] - 1})
-                parts.extend(missed)
-                have += sum(m["channels"]["normal_force"].size for m in missed)
-            parts.append(blk)
-            have += blk["channels"]["normal_force"].size
+                got = missed + got
+            for b in got:
+                state = b.get("state")
+                state0 = state if state0 is None else state0
+                if state == "fault":
+                    raise InstrumentFault(f"a fault latched during the acquisition: {self.read('fault')}")
+                if state is not None and state != state0 and not allow_state_change:
+                    raise StateChanged(f"the instrument went from {state0} to {state} during the acquisition")
+            parts.extend(got)
+            have += sum(b["channels"]["normal_force"].size for b in got)
             next_seq = blk["seq"] + 1
             if have >= need:
                 break

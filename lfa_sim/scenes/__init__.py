@@ -165,6 +165,15 @@ def load(spec: str = "table1") -> Scene:
     return from_dict(data, name)
 
 
+def from_text(text: str, name: str = "scene") -> Scene:
+    """A scene from TOML text (a request's ``args.toml``); a parse error says where, not what."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("scene", f"({len(text)} characters of TOML)", f"valid TOML ({exc})") from None
+    return from_dict(data, name)
+
+
 def with_overrides(sc: Scene, assignments) -> Scene:
     """The scene with ``section.key=value`` assignments (``--set``), each checked by the schema."""
     data = sc.as_dict()
@@ -187,4 +196,4 @@ def with_overrides(sc: Scene, assignments) -> Scene:
     return from_dict(data, name)
 
 
-__all__ = ["Scene", "load", "from_dict", "with_overrides", "BUILTIN"]
+__all__ = ["Scene", "load", "from_dict", "from_text", "with_overrides", "BUILTIN"]

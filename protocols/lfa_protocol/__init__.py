@@ -23,8 +23,9 @@ import msgpack
 import numpy as np
 
 VERSION = "lfa-zmq/1.0"
-MAX_MESSAGE = 1 << 20  # bytes, a request or reply frame
-MAX_BLOCK = 64 << 20  # bytes, a data block frame
+MAX_MESSAGE = 1 << 16  # bytes, a request frame: refused before it is unpacked
+MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
+MAX_TEXT = 1000  # characters of an error text (the string limit of a frame is 4096)
 LIMITS = dict(
     max_str_len=1 << 12,
     max_bin_len=MAX_BLOCK,
@@ -49,15 +50,25 @@ ERROR_CLASSES = (
     "Fault",  # an interlock tripped; latched until cleared
     "HardwareError",
     "Timeout",  # raised by clients: no reply in time
+    "SessionChanged",  # raised by clients: the instrument started a new session (a new scene, a reset)
 )
 
 
+def cut(text, limit: int = MAX_TEXT) -> str:
+    """``text`` as a string of at most ``limit`` characters (an error never echoes a whole input)."""
+    text = str(text)
+    return text if len(text) <= limit else text[: limit - 20] + f"... ({len(text)} chars)"
+
+
 class LFAError(Exception):
-    """An error reply (or a client-side failure) with its protocol class."""
+    """An error reply (or a client-side failure) with its protocol class; the text and the field
+    are cut to the protocol's limits, so that an error can always be sent."""
 
     def __init__(self, error_class: str, text: str, field: str | None = None):
         if error_class not in ERROR_CLASSES:
             error_class = "HardwareError"
+        text = cut(text)
+        field = None if field is None else cut(field, 128)
         super().__init__(f"{error_class}: {text}" + (f" (field {field!r})" if field else ""))
         self.error_class = error_class
         self.text = text
@@ -71,8 +82,9 @@ class LFAError(Exception):
 
 
 class ProtocolError(LFAError):
-    def __init__(self, text: str, field: str | None = None):
+    def __init__(self, text: str, field: str | None = None, request_id=None):
         super().__init__("ProtocolError", text, field)
+        self.request_id = request_id  # the id of the refused request, when it could be read
 
 
 # -- arrays -----------------------------------------------------------------------------------
@@ -170,8 +182,24 @@ def encode_request(req: Request) -> bytes:
 
 
 def decode_request(frame: bytes) -> Request:
-    """A validated request; :class:`ProtocolError` (with the id when known) otherwise."""
+    """A validated request; otherwise an :class:`LFAError` whose ``request_id`` is the request's
+    id where it could be read (the frame is unpacked once)."""
     msg = unpack(frame)
+    rid = None
+    if isinstance(msg, dict):
+        try:
+            _check_id(msg.get("id"))
+            rid = msg.get("id")
+        except LFAError:
+            pass
+    try:
+        return _request(msg)
+    except LFAError as exc:
+        exc.request_id = rid
+        raise
+
+
+def _request(msg) -> Request:
     if not isinstance(msg, dict):
         raise ProtocolError("a request is a map")
     unknown = set(msg) - {"v", "id", "op", "name", "value", "args", "client"}
@@ -217,6 +245,18 @@ def encode_reply(rid, value=None, error: LFAError | None = None, **extra) -> byt
     return pack(msg, limit=MAX_BLOCK)
 
 
+def encode_blocks_reply(rid, frames: list) -> bytes:
+    """The reply to ``fetch`` from the blocks' frames as published (:func:`encode_block`), spliced
+    in without unpacking them: the same bytes as ``encode_reply(rid, [block, ...])`` would give."""
+    p = msgpack.Packer(use_bin_type=True)
+    head = p.pack_map_header(4) + p.pack("v") + p.pack(VERSION) + p.pack("id") + p.pack(rid)
+    head += p.pack("ok") + p.pack(True) + p.pack("value") + p.pack_array_header(len(frames))
+    out = head + b"".join(frames)
+    if len(out) > MAX_BLOCK:
+        raise ProtocolError(f"reply of {len(out)} bytes exceeds {MAX_BLOCK}")
+    return out
+
+
 def decode_reply(frame: bytes) -> dict:
     """``{"id", "ok", "value" | "error", ...}``; raises :class:`ProtocolError` if malformed."""
     msg = unpack(frame, limit=MAX_BLOCK)
@@ -239,11 +279,12 @@ TOPIC_DATA = b"data"
 TOPIC_EVENT = b"event"
 
 
-def encode_block(session: str, seq: int, t0: float, rate: float, channels: dict) -> bytes:
-    return pack(
-        {"v": VERSION, "session": session, "seq": seq, "t0": t0, "rate": rate, "channels": channels},
-        limit=MAX_BLOCK,
-    )
+def encode_block(session: str, seq: int, t0: float, rate: float, channels: dict, state=None) -> bytes:
+    """A data block: ``state``, the instrument's state at the block's end, where the sender knows it."""
+    msg = {"v": VERSION, "session": session, "seq": seq, "t0": t0, "rate": rate, "channels": channels}
+    if state is not None:
+        msg["state"] = state
+    return pack(msg, limit=MAX_BLOCK)
 
 
 def decode_block(frame: bytes) -> dict:
@@ -260,6 +301,10 @@ __all__ = [
     "VERSION",
     "MAX_MESSAGE",
     "ERROR_CLASSES",
+    "MAX_BLOCK",
+    "MAX_TEXT",
+    "cut",
+    "encode_blocks_reply",
     "LFAError",
     "ProtocolError",
     "Request",
