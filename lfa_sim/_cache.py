@@ -47,3 +47,18 @@ def configure() -> None:
     numba = sys.modules.get("numba")
     if numba is not None:  # numba already imported: its config was read; set it too
         numba.config.CACHE_DIR = path
+
+
+def is_compiled(module_file: str, function: str) -> bool:
+    """Whether numba's cache holds ``function`` of ``module_file`` compiled (for this version of
+    the sources), so that the next call loads it rather than compiling it.
+
+    numba keeps a module's kernels in a subfolder of the cache named after the module's folder
+    and a SHA-1 of its absolute path; the index file is ``MODULE.FUNCTION-LINE.pyXY.nbi``."""
+    import glob
+
+    base = os.environ.get("NUMBA_CACHE_DIR") or cache_dir()
+    parent = os.path.dirname(os.path.abspath(module_file))
+    sub = os.path.basename(parent) + "_" + hashlib.sha1(parent.encode()).hexdigest()
+    stem = os.path.splitext(os.path.basename(module_file))[0]
+    return bool(glob.glob(os.path.join(glob.escape(os.path.join(base, sub)), f"{stem}.{function}-*.nbi")))

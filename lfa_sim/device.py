@@ -43,7 +43,7 @@ from .engine import (
     FLAG_STAGE_LIMIT,
     SLIDING,
 )
-from .errors import LfaSimError
+from .errors import LfaSimError, short
 from .quantity import OutOfSchema, Quantity
 
 F_N_LIMIT = schema.VALUES["operating.normal_force"].quantity.high  # N, the proven range
@@ -120,6 +120,9 @@ COMMANDS = {
     ),
     "clear_fault": Command(("fault",), "clear a latched fault, once the tip is retracted"),
     "home_stage": Command(("idle",), "send the stage back to its origin"),
+    "tare": Command(
+        ("idle",), "zero the force channels: the mean of the last second, the tip out of contact, reads 0 N"
+    ),
     "sim.reference_sample": Command(
         ("idle",), "a rigid reference sample with a lateral stop (calibration)",
         {"on": Quantity("", "true: the reference sample, false: the film", kind="bool")},
@@ -129,7 +132,7 @@ COMMANDS = {
         {
             "scene": Quantity("", "the name of a built-in scene or of one in the server's scene folders",
                               kind="str", high=64),
-            "toml": Quantity("", "a scene as TOML text", kind="str", high=60_000),
+            "toml": Quantity("", "a scene as TOML text", kind="str", high=12_000),
         },
     ),
     "sim.reset": Command(STATES, "start over with the scene: a new session"),
@@ -148,6 +151,7 @@ PUBLISHED = tuple(c for c in CHANNEL_SPECS if not c.simulated)
 RETRY_MEMORY = 64  # answers remembered per peer, for retried requests
 RETRY_PEERS = 256  # peers remembered (the least recently heard from is forgotten first)
 SCENE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+TARE_BLOCKS = 10  # blocks a tare averages (1 s): the heads' 1/f noise averages down over that
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
 FETCH_BLOCKS = 100  # blocks one fetch returns at most
 
@@ -192,6 +196,7 @@ class Device:
         self.fault = ""
         names = ("normal_force", "lateral_force", "depth", "piezo_extension", "stage_position")
         self._last = {name: 0.0 for name in names}
+        self._free: deque = deque(maxlen=TARE_BLOCKS)  # mean forces of the last blocks, the tip free
 
     def scene_by_name(self, name: str) -> scenes.Scene:
         """A scene the server offers: built-in, or ``NAME.toml`` in one of its scene folders."""
@@ -290,6 +295,15 @@ class Device:
         if self.recording is not None:
             out["recording"] = dict(self.recording)
         return out
+
+    @property
+    def pace(self) -> float:
+        """The time scale in force.  At ``max`` the instrument runs as fast as it can while a client
+        holds the control lease, and at real time while nobody does: an idle instrument neither
+        races ahead of its users (its heads drifting for simulated hours) nor burns a core."""
+        if self.time_scale == float("inf") and self.lease_token is None:
+            return 1.0
+        return self.time_scale
 
     @property
     def lease_token(self) -> str | None:
@@ -467,6 +481,20 @@ class Device:
     def _do_home_stage(self, args):
         self.engine.home_stage()
 
+    def _do_tare(self, args):
+        if not self._free:
+            raise LFAError(
+                "IsBusy",
+                f"tare needs a block with the tip out of contact throughout: wait {self.block_seconds:g} s",
+                "name",
+            )
+        lateral, normal = np.mean(np.array(self._free), axis=0)
+        try:
+            self.engine.tare(float(lateral), float(normal))
+        except LfaSimError as exc:
+            raise LFAError("HardwareError", str(exc), "name") from None
+        self._free.clear()  # the blocks to come show the new zero
+
     def _do_sim_reference_sample(self, args):
         self.engine.use_reference_sample(self._arg("sim.reference_sample", args, "on", True))
 
@@ -522,6 +550,11 @@ class Device:
         channels["flags"] = flags
         for name in self._last:
             self._last[name] = float(d[name][-1])
+        # what a tare zeroes: the block's mean forces, if the tip was out of contact throughout
+        if np.all(flags & FLAG_NO_CONTACT):
+            self._free.append((float(np.mean(d["lateral_force"])), float(np.mean(d["normal_force"]))))
+        else:
+            self._free.clear()
         # interlocks
         if not self.fault:
             if float(np.max(d["normal_force"])) > F_N_LIMIT:
@@ -555,17 +588,19 @@ class Device:
 
 
 def _checked(name: str, q: Quantity, value, field: str):
-    """``value`` as the quantity takes it, or an error reply: WrongType or RangeError."""
+    """``value`` as the quantity takes it, or an error reply: WrongType (not of its kind) or
+    RangeError (of its kind, outside its limits)."""
     try:
         return q.check(value)
     except OutOfSchema as exc:
-        numeric = q.kind in ("float", "int")
-        number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-        cls = "RangeError" if numeric and number else "WrongType"
-        unit = f" {q.units}" if q.units not in ("", "1") else ""
-        raise LFAError(
-            cls, f"{name} = {value!r}: expected {exc.expected}{unit if numeric else ''}", field
-        ) from None
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if q.kind in ("float", "int"):
+            of_kind = number and (q.kind == "float" or isinstance(value, int))
+            of_kind = of_kind and (not isinstance(value, float) or math.isfinite(value))
+        else:
+            of_kind = isinstance(value, str) and q.kind in ("str", "enum")
+        cls = "RangeError" if of_kind else "WrongType"
+        raise LFAError(cls, f"{name} = {short(value)}: expected {exc.expected}", field) from None
 
 
 __all__ = ["Device", "STATES", "COMMANDS", "PARAMETERS", "SLIDING"]

@@ -21,6 +21,8 @@ last second.
 from __future__ import annotations
 
 import json
+import os
+import resource
 import time
 from dataclasses import dataclass
 
@@ -176,12 +178,35 @@ class Recorder:
         if self.n_pending >= self.chunk:
             self.flush()
 
+    def _room(self, nbytes: int) -> str | None:
+        """Why ``nbytes`` more (and a margin) would not fit: the disk's free space or the process's
+        file-size limit; None if they fit.  Checked before every write, so that a full disk stops
+        the recording with the file whole, rather than half way through a second."""
+        margin = 4 * nbytes + (1 << 20)
+        try:
+            size = os.path.getsize(self.path)
+            st = os.statvfs(os.path.dirname(os.path.abspath(self.path)))
+        except OSError as exc:
+            return f"the file cannot be reached ({exc})"
+        free = st.f_bavail * st.f_frsize
+        if free < margin:
+            return f"the disk is nearly full ({free / 2**20:.1f} MiB free)"
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        if limit != resource.RLIM_INFINITY and size + margin > limit:
+            return f"the file would pass this process's file-size limit of {limit / 2**20:.1f} MiB"
+        return None
+
     def flush(self):
         """Write the pending samples; on a failure, trim back to what was written before, close."""
         if not self.n_pending or self.error:
             return
         t = np.concatenate(self.pending_t)
         m = self.written
+        why = self._room(sum(np.concatenate(self.pending[n]).nbytes for n in self.units) + t.nbytes)
+        if why:
+            self._fail(OSError(f"{why}; {m / self.rate:g} s recorded in {self.entries[-1]}"))
+            self._reset_pending()
+            return
         try:
             for _name, (v, tt) in self.logs.items():
                 v.resize((m + t.size,))
@@ -199,7 +224,7 @@ class Recorder:
 
     def _fail(self, exc, keep: int | None = None):
         """Stop recording: the datasets back to ``keep`` samples (the last whole second), closed."""
-        self.error = f"recording to {self.path} stopped: {type(exc).__name__}: {exc}"
+        self.error = f"recording to {self.path} stopped: {exc}"
         try:
             if keep is not None:
                 for v, tt in self.logs.values():

@@ -24,6 +24,7 @@ given for a loopback bind are used too.  The folder is read again when it change
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import ipaddress
 import os
@@ -44,13 +45,17 @@ from .errors import ParameterError
 from .schema import units_of
 
 TURN_BUDGET = 0.01  # s of request handling per turn before the clock runs again
-PEER_RATE = 0.2  # s of handling time per wall second one peer may use (its share of a core)
-PEER_BURST = 0.05  # s: the most a peer may use at once
-OBSERVERS_RATE = 0.5  # s per s, all observers together
+PEER_RATE = 0.05  # s of handling time per wall second one peer may use (its share of a core)
+PEER_BURST = 0.02  # s: the most a peer may use at once
+OBSERVERS_RATE = 0.2  # s per s, all observers together
 FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its socket
 FETCH_ALL = 32 << 20  # ... and all peers together
 PEERS = 4096  # peers whose budgets are kept (the least recently heard from is forgotten)
 KEY_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: the reply to a peer over its budget (the driver waits a little and asks again)
+RATE_LIMITED = LFAError(
+    "IsBusy", "too many requests: this client is over its share of the instrument", "rate"
+)
 
 
 def is_loopback(endpoint: str) -> bool:
@@ -191,6 +196,7 @@ class Server:
         self.recorder = None
         if o.record:
             self._start_recording(o.record)
+        self._trim = _return_freed_memory()
         self.peers: OrderedDict = OrderedDict()
         self.observers = Peer(tokens=OBSERVERS_RATE)
         self.running = True
@@ -207,7 +213,7 @@ class Server:
                 s.setsockopt(zmq.IPV6, 1)
         r = self.router
         r.setsockopt(zmq.MAXMSGSIZE, P.MAX_MESSAGE + 1024)  # per frame: longer ones drop the peer
-        r.setsockopt(zmq.RCVHWM, 64)  # frames queued per peer: a flood waits in its TCP buffers
+        r.setsockopt(zmq.RCVHWM, 4)  # messages queued per peer: a flood waits in its TCP buffers
         r.setsockopt(zmq.SNDHWM, 256)  # replies queued per peer; past it, a peer that never reads loses them
         r.setsockopt(zmq.RCVBUF, 1 << 18)
         r.setsockopt(zmq.ROUTER_MANDATORY, 0)
@@ -310,11 +316,10 @@ class Server:
                 OBSERVERS_RATE, self.observers.tokens + (now - self.observers.stamp) * OBSERVERS_RATE
             )
             self.observers.stamp = now
-            if p.tokens < 0.0 or self.observers.tokens < 0.0:
-                busy = LFAError(
-                    "IsBusy", "too many requests: this client is over its share of the instrument"
-                )
-                self._reply(ident, P.encode_reply(None, error=busy))
+            # over its own share, or (all observers being over theirs) among those using much
+            if p.tokens < 0.0 or (self.observers.tokens < 0.0 and p.tokens < 0.5 * PEER_BURST):
+                rid = P._leading_id(frames[1].bytes) if len(frames) == 2 else None
+                self._reply(ident, P.encode_reply(rid, error=RATE_LIMITED))
                 return
         tick = time.perf_counter()
         try:
@@ -422,10 +427,11 @@ class Server:
         next_due = time.monotonic()
         behind_logged = -1e9
         keys_checked = time.monotonic()
+        pace = (time.monotonic(), dev.engine.time, dev.session)  # for the real-time check
         while self.running:
             now = time.monotonic()
-            if dev.time_scale != scale:  # a new pace (sim.time_scale) applies from now
-                scale = dev.time_scale
+            if dev.pace != scale:  # a new pace (sim.time_scale, a lease taken or given up) applies now
+                scale = dev.pace
                 block_wall = dev.block_seconds / scale if scale != float("inf") else 0.0
                 next_due = now
             wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
@@ -436,11 +442,20 @@ class Server:
             if now >= next_due:
                 self._produce()
                 next_due = max(next_due + block_wall, now - 5 * block_wall)
-                if block_wall and now - next_due > 1.0 and now - behind_logged > 10.0:
-                    self._log(f"lfa-sim: cannot keep {scale:g}x real time with this scene: it falls behind")
-                    behind_logged = now
+            if now - pace[0] > 5.0:  # over 5 s: did instrument time keep the pace asked for?
+                if block_wall and dev.session == pace[2] and scale == dev.pace:
+                    got = (dev.engine.time - pace[1]) / (now - pace[0])
+                    if got < 0.8 * scale and now - behind_logged > 30.0:
+                        self._log(
+                            f"lfa-sim: cannot keep {scale:g}x real time with this scene: it runs at "
+                            f"{got:.3g}x (the integration's tolerance or the DAQ's rate may be too high)"
+                        )
+                        behind_logged = now
+                pace = (now, dev.engine.time, dev.session)
             if now - keys_checked > 2.0:
                 self._reload_keys()
+                if self._trim:
+                    self._trim(0)
                 keys_checked = now
         self.close()
 
@@ -459,6 +474,20 @@ class Server:
         self.ctx.term()
 
 
+def _return_freed_memory():
+    """Large frames (a flood of them) are allocated by libzmq: have the C allocator map them
+    singly, so that their memory goes back to the system once read, instead of staying in a
+    fragmented heap (glibc; elsewhere nothing is done)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 8 << 10)  # M_MMAP_THRESHOLD: 8 KiB
+        return libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
 def _digest(frame: bytes) -> bytes:
     return hashlib.blake2b(frame, digest_size=16).digest()
 
@@ -466,11 +495,10 @@ def _digest(frame: bytes) -> bytes:
 def _loading_notice() -> str:
     from . import _cache
 
-    folder = _cache.cache_dir()
-    cached = os.path.isdir(folder) and any(n.startswith("ticks.ticks") for n in os.listdir(folder))
-    if cached:
+    ticks = os.path.join(os.path.dirname(os.path.abspath(__file__)), "engine", "ticks.py")
+    if _cache.is_compiled(ticks, "ticks"):
         return "lfa-sim: loading the instrument"
-    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 20-40 s)"
+    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 10-40 s)"
 
 
 def serve(options: ServeOptions | None = None, **kw):
@@ -483,8 +511,17 @@ def serve(options: ServeOptions | None = None, **kw):
     signal.signal(signal.SIGINT, stop)
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a file-size limit is an error to report, not a kill
+    # what is loaded now (numba, numpy, the scene) lives as long as the server: out of the cyclic
+    # collector's way, whose full passes over it would otherwise stall the loop for tens of ms
+    gc.collect()
+    gc.freeze()
     o = srv.o
-    rec = f", recording to {o.record}" if o.record else ""
+    rec = (
+        f", recording to {o.record} (SWMR: if this server is killed, non-SWMR readers need "
+        f"`h5clear -s {o.record}`)"
+        if o.record
+        else ""
+    )
     srv._log(
         f"lfa-sim serving {o.scene} on {srv.bind} (data on {srv.data_bind}), speed "
         f"{'max' if o.speed == float('inf') else f'{o.speed:g}x'}{rec}; Ctrl-C stops"

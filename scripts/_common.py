@@ -9,11 +9,13 @@ follow the layout of ``protocols/RECORDING.md`` (the one ``lfa-sim serve
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
 
 import numpy as np
+from lfa_driver.analysis import regime, smooth  # noqa: F401 - smooth: for the scripts
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -50,6 +52,43 @@ class Progress:
 def fail(message: str) -> int:
     print(f"error: {message}", file=sys.stderr)
     return 2
+
+
+class Interrupted(Exception):
+    """Ctrl-C during a measurement, after the instrument was made safe (``failed``: what was not)."""
+
+    def __init__(self, failed):
+        super().__init__("interrupted")
+        self.failed = failed
+
+
+@contextlib.contextmanager
+def measuring(lfa):
+    """The control lease for a measurement, as on a real LFA: the forces tared first if the tip
+    is out of contact (the heads drift), and on Ctrl-C the stage stopped and the tip retracted
+    before the lease is given back."""
+    with lfa.control():
+        if lfa.read("state") == "idle":
+            lfa.tare()
+        try:
+            yield
+        except KeyboardInterrupt:
+            raise Interrupted(lfa.safe_stop()) from None
+
+
+def run(main) -> int:
+    """A script's exit status: ``main()``'s, or 130 on Ctrl-C with a line saying what was done."""
+    try:
+        return main()
+    except Interrupted as exc:
+        if exc.failed:
+            print("interrupted; making the instrument safe failed: " + "; ".join(exc.failed), file=sys.stderr)
+        else:
+            print("interrupted: the stage stopped and the tip retracted", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def _entry(f, title: str):
@@ -126,41 +165,21 @@ def plt():
     return pyplot
 
 
-def smooth(x, n):
-    if n <= 1 or x.size < n:
-        return x.copy()
-    c = np.cumsum(np.insert(x, 0, 0.0))
-    mid = (c[n:] - c[:-n]) / n
-    left = (n - 1) // 2
-    return np.concatenate([np.full(left, mid[0]), mid, np.full(x.size - mid.size - left, mid[-1])])
+def log_axis(axis):
+    """A log axis labelled at 1, 2 and 5 of every decade, in plain numbers, minor labels off (the
+    default labels every minor tick of a short range, and they overlap)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
 
 
-def classify(lateral_force, sample_rate) -> tuple[str, float | None]:
-    """Steady sliding or stick-slip, from the measured F_l alone.
-
-    Over the last half of the record: smooth over 10 ms and take out the fitted straight
-    line (the heads' drift); stick-slip when the peak-to-peak left exceeds 8% of the mean
-    force and thirty times the noise (the rms about the smoothed signal), and is sustained
-    (the last quarter at least 70% of the third).
-    """
-    x = np.asarray(lateral_force, dtype=float)
-    x = x[x.size // 2 :]
-    n = max(1, int(round(10e-3 * sample_rate)))
-    s = smooth(x, n)
-    noise = float(np.std(x - s))
-    mean = float(np.mean(np.abs(s)))
-    t = np.arange(s.size, dtype=float)
-    s = s - np.polyval(np.polyfit(t, s, 1), t)
-    q = s.size // 2
-    a3, a4 = float(np.ptp(s[:q])), float(np.ptp(s[q:]))
-    slip = a4 > max(0.08 * mean, 30 * noise) and a4 >= 0.7 * a3
-    period = None
-    if slip:
-        m = 0.5 * (s.max() + s.min())
-        up = np.nonzero((s[:-1] < m) & (s[1:] >= m))[0]
-        if up.size >= 2:
-            period = float(np.median(np.diff(up))) / sample_rate
-    return ("stick-slip" if slip else "steady"), period
+def classify(data, sample_rate) -> tuple[str, float | None]:
+    """Steady sliding, stick-slip or undetermined, from the measured channels alone
+    (``lfa_driver.analysis.regime``: the sliding part after its loading transient)."""
+    r = regime(data, sample_rate)
+    return r["regime"], r["period_s"]
 
 
 def record(lfa, path, seconds: float, title: str = "") -> dict:

@@ -27,7 +27,7 @@ import math
 import sys
 
 import numpy as np
-from _common import Progress, fail, parser, plt, write_table
+from _common import Progress, fail, measuring, parser, plt, run, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             bar = Progress(3, "calibrating", a.quiet)
-            with lfa.control():
+            with measuring(lfa):
                 if lfa.read("state") != "idle":
                     lfa.retract()
                 if info.get("simulated"):
@@ -97,12 +97,14 @@ def main(argv=None) -> int:
                     ext.append(d["piezo_extension"])
                     vn.append(d["normal_head"])
                 ext, vn = np.concatenate(ext), np.concatenate(vn)
-                s_n = float(np.polyfit(ext, vn, 1)[0])
+                fit_n = np.polyfit(ext, vn, 1)
+                s_n = float(fit_n[0])
                 bar.update()
                 # 2. the lateral head against the stage, pushed against the stop by 10 um
                 d = push(lfa, 5e-6, 10e-6)
                 xs, vl = d["stage_position"], d["lateral_head"]
-                s_l = float(np.polyfit(xs, vl, 1)[0])
+                fit_l = np.polyfit(xs, vl, 1)
+                s_l = float(fit_l[0])
                 bar.update()
                 # 3. cross-coupling at F_n = 0: lifted off, the springs deflected 60 um further
                 # (a 200 nm normal signal at c_nl/c_l = 0.0035, against a few nm of head drift)
@@ -111,7 +113,8 @@ def main(argv=None) -> int:
                 d = push(lfa, 15e-6, 60e-6)
                 dl = deflection(d["lateral_head"], s_l, a.head_peak)
                 dn = deflection(d["normal_head"], s_n, a.head_peak)
-                cross = float(np.polyfit(dl, dn, 1)[0])
+                fit_c = np.polyfit(dl, dn, 1)
+                cross = float(fit_c[0])
                 bar.update()
                 lfa.retract()
                 if info.get("simulated"):
@@ -134,15 +137,18 @@ def main(argv=None) -> int:
                 extra=extra)  # fmt: skip
     pl = plt()
     fig, ax = pl.subplots(1, 3, figsize=(13, 3.8), dpi=110)
-    ax[0].plot(ext * 1e6, vn, ",")
+    for axis, x, y, fit, sx, sy in ((ax[0], ext, vn, fit_n, 1e6, 1.0), (ax[1], xs, vl, fit_l, 1e6, 1.0),
+                                    (ax[2], dl, dn, fit_c, 1e6, 1e9)):  # fmt: skip
+        axis.plot(x * sx, y * sy, ",", color="0.4", label="measured")
+        span = np.array([x.min(), x.max()])
+        axis.plot(span * sx, np.polyval(fit, span) * sy, "r-", lw=1.2, label="straight-line fit")
+        axis.legend(fontsize=7)
     ax[0].set_xlabel("piezo extension (µm)")
     ax[0].set_ylabel("normal head (V)")
     ax[0].set_title(f"S_n = {s_n * 1e-6:.4g} V/µm", fontsize=9)
-    ax[1].plot(xs * 1e6, vl, ",")
     ax[1].set_xlabel("stage position (µm)")
     ax[1].set_ylabel("lateral head (V)")
     ax[1].set_title(f"S_l = {s_l * 1e-6:.4g} V/µm", fontsize=9)
-    ax[2].plot(dl * 1e6, dn * 1e9, ",")
     ax[2].set_xlabel("lateral deflection (µm)")
     ax[2].set_ylabel("normal deflection (nm)")
     ax[2].set_title(f"c_nl/c_l = {cross:.4g} at F_n = 0", fontsize=9)
@@ -156,4 +162,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

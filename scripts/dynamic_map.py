@@ -5,13 +5,15 @@ For each drive speed the tip lands at the lowest load and slides. The load is
 then stepped up through the grid. At each point the script waits for the
 transient, records, and classifies from the measured lateral force alone.
 
-The criterion: over the second half of the record, smooth F_l over 10 ms and
-take out the fitted straight line (the heads' drift). The point is
-stick-slip when the peak-to-peak left exceeds 8% of the mean force and thirty
-times the noise, and the oscillation is sustained (the last quarter at least
-70% of the third). Head noise in the loop makes the load, and so the
-friction, wander by a few percent at sub-mN loads (8-17 times the noise);
-stick-slip away from the boundary stands hundreds of times above it.
+The criterion (``lfa_driver.analysis``, the same as ``lfa-sim run``'s): on the
+sliding part after its loading transient, smooth F_l over 10 ms and take out
+the fitted straight line (the heads' drift). The point is stick-slip when the
+peak-to-peak left exceeds 8% of the mean force and thirty times the noise, and
+the oscillation is sustained (the second half at least 70% of the first).
+Head noise in the loop makes the load, and so the friction, wander by a few
+percent at sub-mN loads (8-17 times the noise); stick-slip away from the
+boundary stands hundreds of times above it. A record too short for the
+criterion, or with the lateral head past its peak, is undetermined (a cross).
 
 The instrument's feedback loop has a finite bandwidth (a few Hz with the
 default gains): the normal spring then gives way as the tip sinks, which
@@ -30,7 +32,7 @@ import sys
 
 import model
 import numpy as np
-from _common import Progress, classify, fail, parser, plt, write_table
+from _common import Progress, classify, fail, log_axis, measuring, parser, plt, run, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -59,7 +61,7 @@ def main(argv=None) -> int:
             info = lfa.identify()
             rate = info["sample_rate"]
             bar = Progress(len(a.speeds) * len(forces), "map", a.quiet)
-            with lfa.control():
+            with measuring(lfa):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 for vs in a.speeds:
@@ -73,8 +75,8 @@ def main(argv=None) -> int:
                         lfa.change("normal_force_setpoint", fn)
                         lfa.acquire(seconds=settle)
                         d = lfa.acquire(seconds=record)
-                        regime, period = classify(d["lateral_force"], rate)
-                        grid.append((vs, fn, regime == "stick-slip", period or 0.0))
+                        regime, period = classify(d, rate)
+                        grid.append((vs, fn, regime == "stick-slip", period or 0.0, regime == "undetermined"))
                         bar.update()
                     lfa.stop()
                     lfa.retract()
@@ -82,7 +84,7 @@ def main(argv=None) -> int:
             bar.close()
     except LFAError as exc:
         return fail(str(exc))
-    vs, fn, slip, period = (np.array([g[i] for g in grid]) for i in range(4))
+    vs, fn, slip, period, unknown = (np.array([g[i] for g in grid]) for i in range(5))
     params = dict(model.TABLE1, k_l=a.k_l, R=a.R)
     fb = [model.boundary(params, v) for v in vs]
     predicted = np.array([b is not None and f > b for f, b in zip(fn, fb)])
@@ -95,13 +97,17 @@ def main(argv=None) -> int:
         "period": "s",
         "model_unstable": "1",
     }
-    agree = float(np.mean(slip == predicted))
+    known = ~unknown
+    agree = float(np.mean(slip[known] == predicted[known])) if known.any() else float("nan")
     write_table(f"{stem}.h5", cols, units, info, "Fig. 5: dynamic map", "stick_slip", "drive_speed",
                 extra={"agreement": agree, "k_l": a.k_l, "R": a.R})  # fmt: skip
     pl = plt()
     fig, ax = pl.subplots(figsize=(6, 4.5), dpi=110)
-    ax.scatter(vs[~slip] * 1e6, fn[~slip] * 1e3, facecolors="none", edgecolors="k", label="steady sliding")
+    steady = known & ~slip
+    ax.scatter(vs[steady] * 1e6, fn[steady] * 1e3, facecolors="none", edgecolors="k", label="steady sliding")
     ax.scatter(vs[slip] * 1e6, fn[slip] * 1e3, color="k", label="stick-slip")
+    if unknown.any():
+        ax.scatter(vs[unknown] * 1e6, fn[unknown] * 1e3, marker="x", color="0.5", label="undetermined")
     fine = np.geomspace(min(vs) * 0.8, max(vs) * 1.25, 80)
     line = [model.boundary(params, v) for v in fine]
     ax.plot(
@@ -109,16 +115,20 @@ def main(argv=None) -> int:
     )
     ax.set_xscale("log")
     ax.set_yscale("log")
+    log_axis(ax.xaxis)
+    log_axis(ax.yaxis)
     ax.set_xlabel("drive speed $v_s$ (µm/s)")
     ax.set_ylabel("normal force $F_n$ (mN)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(f"{stem}.png")
     pl.close(fig)
-    print(f"{len(grid)} points, {int(slip.sum())} stick-slip; agreement with Eq. (26): {100 * agree:.0f}%")
+    und = f", {int(unknown.sum())} undetermined" if unknown.any() else ""
+    n = len(grid)
+    print(f"{n} points, {int(slip.sum())} stick-slip{und}; agreement with Eq. (26): {100 * agree:.0f}%")
     print(f"wrote {stem}.h5 and {stem}.png")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -14,7 +14,7 @@ import sys
 
 import model
 import numpy as np
-from _common import Progress, classify, fail, parser, plt, write_table
+from _common import Progress, classify, fail, log_axis, measuring, parser, plt, run, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
-            with lfa.control():
+            with measuring(lfa):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
                         lfa.start()
                     lfa.acquire(seconds=a.settle)
                     d = lfa.acquire(seconds=a.seconds)
-                    regime, _ = classify(d["lateral_force"], info["sample_rate"])
+                    regime, _ = classify(d, info["sample_rate"])
                     rows.append(
                         (vs, float(np.mean(d["lateral_force"])), float(np.std(d["lateral_force"])), regime)
                     )
@@ -69,6 +69,7 @@ def main(argv=None) -> int:
         label="Eq. (28), Table I",
     )
     ax.set_xscale("log")
+    log_axis(ax.xaxis)
     ax.set_xlabel("drive speed $v_s$ (µm/s)")
     ax.set_ylabel("friction force $F_f$ (mN)")
     ax.set_title(f"F_n = {a.normal_force * 1e3:g} mN", fontsize=9)
@@ -84,4 +85,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from _common import Progress, classify, fail, parser, plt, write_nexus
+from _common import Progress, classify, fail, measuring, parser, plt, run, write_nexus
 from lfa_driver import LFA, LFAError
 
 
@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
-            with lfa.control():
+            with measuring(lfa):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 bar = Progress(4, "fig6", a.quiet)
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     except LFAError as exc:
         return fail(str(exc))
     rate = info["sample_rate"]
-    regime, period = classify(data["lateral_force"], rate)
+    regime, period = classify(data, rate)
     title = f"Fig. 6: F_n = {a.normal_force:g} N, v_s = {a.drive_speed:g} m/s"
     write_nexus(
         f"{stem}.h5", data, info["channels"], info, title, extra={"regime": regime, "period_s": period}
@@ -73,4 +73,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

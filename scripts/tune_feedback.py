@@ -15,7 +15,7 @@ import itertools
 import sys
 
 import numpy as np
-from _common import Progress, fail, parser, plt, smooth, write_table
+from _common import Progress, fail, measuring, parser, plt, run, smooth, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
             rate = info["sample_rate"]
             pairs = list(itertools.product(a.gains, a.integral_times))
             bar = Progress(len(pairs), "gains", a.quiet)
-            with lfa.control():
+            with measuring(lfa):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
@@ -143,4 +143,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -108,3 +108,41 @@ def test_bad_values_name_the_field(dev):
         assert err.value.error_class == cls and err.value.field
     d = ask(dev, "describe")
     assert d["drive_speed"]["units"] == "m/s" and d["drive_speed"]["readonly"] is False
+
+
+DRIFTING = """
+[heads.lateral]
+drift = 2e-8
+[heads.normal]
+drift = 2e-8
+"""
+
+
+def test_tare_zeroes_the_drifted_forces_and_the_pace_is_real_time_with_nobody_in_control():
+    """Seeded noise: the same numbers on every run.  Ten times the default drift, 300 s idle."""
+    import numpy as np
+
+    dev = Device("fig6", lease_time=1e9)
+    tok = ask(dev, "lease", value="acquire")["token"]
+    ask(dev, "do", "sim.load_scene", client=tok, toml=DRIFTING)
+
+    def mean_forces(n=10):
+        b = [dev.advance()["channels"] for _ in range(n)]
+        return np.array([np.mean([np.mean(c[k]) for c in b]) for k in ("normal_force", "lateral_force")])
+
+    for _ in range(3000):
+        dev.advance()
+    before = mean_forces()
+    ask(dev, "do", "tare", client=tok)
+    after = mean_forces()
+    assert np.max(np.abs(before)) > 1e-5  # hundreds of nm of drift, times the springs
+    assert np.all(np.abs(after) < 0.1 * np.abs(before)), (before, after)
+    # in contact, no tare
+    ask(dev, "do", "approach", client=tok, normal_force=2e-3)
+    with pytest.raises(LFAError, match="IsBusy"):
+        ask(dev, "do", "tare", client=tok)
+    # the pace: at max only while someone controls
+    dev.time_scale = float("inf")
+    assert dev.pace == float("inf")
+    ask(dev, "lease", value="release", client=tok)
+    assert dev.pace == 1.0

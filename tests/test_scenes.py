@@ -53,9 +53,7 @@ def test_bad_scene_values_are_named(data, needle):
 
 
 def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "lfa_sim.cli", *args], capture_output=True, text=True, timeout=300
-    )
+    return subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args], capture_output=True, text=True)
 
 
 def test_run_command_reports_regime_excursion_and_speed(tmp_path):

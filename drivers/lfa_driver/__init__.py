@@ -143,6 +143,8 @@ class LFA:
         s.setsockopt(zmq.LINGER, 100)
         s.setsockopt(zmq.MAXMSGSIZE, P.MAX_BLOCK + 4096)
         s.setsockopt(zmq.IMMEDIATE, 1)  # queue only to a connection that completed its handshake
+        if self.endpoint.startswith("tcp://["):
+            s.setsockopt(zmq.IPV6, 1)
         s.connect(self.endpoint)
         return s
 
@@ -189,7 +191,18 @@ class LFA:
                     if msg["id"] != rid:
                         continue  # a late answer to an earlier request
                     if not msg["ok"]:
-                        raise P.error_from_reply(msg)
+                        err = P.error_from_reply(msg)
+                        if err.error_class == "IsBusy" and err.field == "rate":
+                            # over its share of the server: ask again shortly, within the deadline
+                            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
+                            break
+                        ours = own and client is not None and client == self._token
+                        if err.error_class == "NotControlling" and ours:
+                            # our own token refused: the lease lapsed (before the heartbeat said so)
+                            self._token = None
+                            self._lease_lost = None
+                            raise LeaseLost(f"the control lease was lost: {err.text}")
+                        raise err
                     return msg.get("value")
         raise self._no_server(op)
 
@@ -317,6 +330,33 @@ class LFA:
         self.do("retract")
         return self.wait_for("idle", timeout)
 
+    def tare(self, timeout: float = 5.0):
+        """Zero the force channels with the tip out of contact (state ``idle``): the heads' drift
+        since the last tare is taken out, as before any measurement on a real instrument.  Waits
+        for a block with the tip free if the instrument has just retracted."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return self.do("tare")
+            except LFAError as exc:
+                waiting = exc.error_class == "IsBusy" and "out of contact" in exc.text
+                if not waiting or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+
+    def safe_stop(self):
+        """Stop sliding and retract, as a script does when it is interrupted: every step tried,
+        none raising (returns what failed, empty if nothing did)."""
+        failed = []
+        for step in (self.stop, self.retract):
+            try:
+                if step is self.stop and self.read("state") != "sliding":
+                    continue
+                step()
+            except Exception as exc:  # noqa: BLE001 - tidying up on the way out: report, do not raise
+                failed.append(f"{step.__name__}: {exc}")
+        return failed
+
     # -- data ----------------------------------------------------------------------------------
     def stream(self, timeout: float | None = None, session: str | None = None):
         """Blocks as they are published: ``(block, gap)`` with ``gap`` the number of blocks missed.
@@ -329,6 +369,8 @@ class LFA:
         session = session or info["session"]
         sub = self._secure(self._ctx.socket(zmq.SUB))
         sub.setsockopt(zmq.LINGER, 0)
+        if info["data_endpoint"].startswith("tcp://["):
+            sub.setsockopt(zmq.IPV6, 1)
         sub.setsockopt(zmq.RCVHWM, 100_000)
         sub.setsockopt(zmq.MAXMSGSIZE, P.MAX_BLOCK + 4096)
         sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)

@@ -265,11 +265,17 @@ def run(quick=False, progress=print):
     }
 
 
+def _colour(method: str, methods: list) -> str:
+    return f"C{methods.index(method) % 10}"
+
+
 def plot(result, path):
     from ..plots import _plt
 
     plt = _plt()
     scenes_ = sorted({r["scene"] for r in result["runs"]})
+    # a method keeps its colour in every panel, whichever methods failed there
+    methods_all = sorted({r["method"] for r in result["runs"]})
     fig, axes = plt.subplots(1, len(scenes_), figsize=(4.2 * len(scenes_), 3.8), dpi=110, squeeze=False)
     for ax, s in zip(axes[0], scenes_):
         methods = sorted({r["method"] for r in result["runs"] if r["scene"] == s})
@@ -278,7 +284,8 @@ def plot(result, path):
                 (r["error"], r["seconds"]) for r in result["runs"] if r["scene"] == s and r["method"] == m
             )
             e, t = zip(*pts)
-            ax.loglog(e, t, "o-" if m.startswith("lfa") else "s--", label=m, ms=4)
+            style = "o-" if m.startswith("lfa") else "s--"
+            ax.loglog(e, t, style, label=m, ms=4, color=_colour(m, methods_all))
         ax.set_xlabel("error (relative to range)")
         ax.set_ylabel("time (s)")
         ax.set_title(s, fontsize=9)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from ..bench.machine import describe, environment
 from .common import Parser, add_json, emit, log_for, positive
 
 
 def cmd_bench_realtime(args) -> int:
     from .. import bench
+
+    env = environment()
 
     duration = positive("--duration", args.duration, "s")
     log = log_for(args)
@@ -19,12 +22,14 @@ def cmd_bench_realtime(args) -> int:
         f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
         f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
     ]
-    emit(args, res, "\n".join(lines))
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
 
 
 def cmd_bench_interface(args) -> int:
     from .. import bench
+
+    env = environment()
 
     seconds = positive("--seconds", args.seconds, "s")
     log = log_for(args)
@@ -39,12 +44,14 @@ def cmd_bench_interface(args) -> int:
         ok = "consistent" if v["consistent"] else "INCONSISTENT"
         lines.append(f"  {name:<13} received {v['received']:>6} blocks, gaps {v['gaps']:>6} ({ok})")
     lines.append(f"  server CPU: {100 * res['server_cpu_fraction']:.1f}% of one core")
-    emit(args, res, "\n".join(lines))
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
 
 
 def cmd_bench(args) -> int:
     from .. import bench
+
+    env = environment()
 
     log = log_for(args)
     result = bench.run(quick=args.quick, progress=log)
@@ -75,7 +82,34 @@ def cmd_bench(args) -> int:
     if args.plot:
         lines.append(f"wrote {args.plot}")
     payload = {k: v for k, v in result.items() if args.json or k != "runs"}
-    emit(args, payload, "\n".join(lines))
+    emit(args, {**payload, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
+def cmd_bench_abuse(args) -> int:
+    from .. import bench
+
+    env = environment()
+
+    seconds = positive("--seconds", args.seconds, "s", high=600)
+    res = bench.abuse(seconds, progress=log_for(args))
+    lines = [
+        f"{res['attackers']} attackers, {res['seconds_per_attack']:g} s per attack; a bystander controller "
+        "slides, pings every 10 ms and subscribes",
+        f"{'attack':<22} {'sent':>9} {'alive':>5} {'RSS MB before/after':>20} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'missed':>6}",
+    ]
+    for r in res["rows"]:
+        fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
+        lines.append(
+            f"{r['attack']:<22} {r['sent']:>9} {'yes' if r['server_alive'] else 'NO':>5} "
+            f"{r['rss_before_MB']:>9.0f} / {r['rss_after_MB']:<8.0f} {fmt(r['bystander_p50_ms']):>7} "
+            f"{fmt(r['bystander_p99_ms']):>7} {r['blocks_missed']:>6}"
+        )
+    lines.append(
+        f"the bystander still sliding at the end: {'yes' if res['bystander_still_sliding'] else 'NO'}"
+    )
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
 
 
@@ -117,3 +151,14 @@ def register(sub) -> None:
     bi.add_argument("--seconds", default="600", metavar="S", help="streaming time (default 600)")
     add_json(bi)
     bi.set_defaults(func=cmd_bench_interface)
+    ab = bsub.add_parser(
+        "abuse",
+        help="the served instrument under attack: memory, a bystander's round trips and missed blocks",
+        description="Serve fig6 at real time with a bystander controller sliding, pinging every 10 ms "
+        "and subscribed; run each attack from eight attacker processes at full rate; print, per attack, "
+        "whether the server lives, its memory before and after, the bystander's round-trip p50/p99 and "
+        "missed blocks.",
+    )
+    ab.add_argument("--seconds", default="10", metavar="S", help="each attack's duration (default 10)")
+    add_json(ab)
+    ab.set_defaults(func=cmd_bench_abuse)

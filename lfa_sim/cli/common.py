@@ -58,16 +58,20 @@ def value_range(text: str | None, name: str, default: tuple[float, float]) -> tu
     return lo_v, hi_v
 
 
-def positive(name: str, text, units: str, high: float | None = None) -> float:
-    """A command-line number ``> 0`` (and at most ``high``), in ``units``."""
-    expected = (
-        f"a finite number > 0 {units}".rstrip() if high is None else f"a number > 0 and <= {high:g} {units}"
-    )
+def positive(name: str, text, units: str, high: float | None = None, low: float | None = None) -> float:
+    """A command-line number ``> 0`` (or ``>= low``, and at most ``high``), in ``units``."""
+    if low is not None and high is not None:
+        expected = f"a number from {low:g} to {high:g} {units}"
+    elif high is not None:
+        expected = f"a number > 0 and <= {high:g} {units}"
+    else:
+        expected = f"a finite number > 0 {units}".rstrip()
     try:
         x = float(text)
     except (TypeError, ValueError):
         raise ParameterError(name, text, expected) from None
-    if not (x > 0 and np.isfinite(x)) or (high is not None and x > high):
+    bad_low = x < low if low is not None else not x > 0
+    if bad_low or not np.isfinite(x) or (high is not None and x > high):
         raise ParameterError(name, text, expected)
     return x
 
@@ -109,6 +113,38 @@ def add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
 
 
+#: what each command compiles on its first run, and about how long that takes (s, the CI machine)
+COMPILES = {
+    "tick loop": (("engine/ticks.py", "ticks"),),
+    "integrators": (("numerics/radau.py", "radau_integrate"), ("numerics/dopri.py", "dopri_integrate")),
+}
+COMPILE_TIME = {"tick loop": "10-40 s", "integrators": "15-60 s"}
+
+
+def compile_notice(what: str) -> str | None:
+    """The notice to print before ``what`` (a key of :data:`COMPILES`) compiles, or None when the
+    cache holds it already."""
+    import os
+
+    from .. import _cache
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if all(_cache.is_compiled(os.path.join(root, f), fn) for f, fn in COMPILES[what]):
+        return None
+    return (
+        f"lfa-sim: compiling the {what} (the first run on this machine and version only, "
+        f"about {COMPILE_TIME[what]}; later runs load it in under a second)"
+    )
+
+
+def announce_compile(what: str, args=None) -> bool:
+    """Print the compile notice on stderr (not in --json output); True if compiling."""
+    text = compile_notice(what)
+    if text:
+        print(text, file=sys.stderr, flush=True)
+    return text is not None
+
+
 def progress_bar(total: float, enabled: bool, unit: str = "s", desc: str = "simulating"):
     """A tqdm bar on stderr, or None (tqdm missing, or not wanted)."""
     if not enabled:
@@ -121,6 +157,8 @@ def progress_bar(total: float, enabled: bool, unit: str = "s", desc: str = "simu
 
 
 __all__ = [
+    "announce_compile",
+    "compile_notice",
     "EXIT_USAGE",
     "Parser",
     "emit",

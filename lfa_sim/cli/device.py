@@ -1,8 +1,20 @@
-"""The device commands: ``serve`` and ``keys``."""
+"""The device commands: ``serve``, ``ctl`` and ``keys``."""
 
 from __future__ import annotations
 
+import sys
+import time
+
 from .common import add_json, emit, positive
+
+#: what ``ctl watch`` shows, with the unit and the scale it is printed in
+WATCHED = (
+    ("normal_force", "mN", 1e3),
+    ("lateral_force", "mN", 1e3),
+    ("depth", "um", 1e6),
+    ("piezo_extension", "um", 1e6),
+    ("stage_position", "mm", 1e3),
+)
 
 
 def _speed(text: str) -> float:
@@ -33,6 +45,90 @@ def cmd_serve(args) -> int:
             overwrite=args.overwrite, scene_dirs=tuple(args.scenes or ()), verbose=args.verbose,
         )
     )  # fmt: skip
+    return 0
+
+
+def _ctl_do(lfa, action: str) -> str:
+    """One action that needs the lease, taken for it and given back."""
+    from lfa_driver import LFAError
+
+    with lfa.control():
+        if action == "stop":
+            if lfa.read("state") != "sliding":
+                return f"not sliding (state {lfa.read('state')}): nothing to stop"
+            lfa.stop()
+        elif action == "retract":
+            lfa.retract()
+        elif action == "clear-fault":
+            if lfa.read("state") != "fault":
+                return f"no fault latched (state {lfa.read('state')})"
+            deadline = time.monotonic() + 120.0  # the tip may still be retracting
+            while True:
+                try:
+                    lfa.do("clear_fault")
+                    break
+                except LFAError as exc:
+                    if "retracting" not in exc.text or time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.1)
+        elif action == "tare":
+            lfa.tare()
+    return f"{action}: done; state {lfa.read('state')}"
+
+
+def _watch(lfa, args, out) -> None:
+    """Live values, one line each ``--interval`` s, ``--count`` times (0: until Ctrl-C)."""
+    names = "".join(f" {n.split('_')[0] + ' ' + u:>13}" for n, u, _ in WATCHED)
+    head = f"{'time s':>10} {'state':<12}" + names
+    print(head, file=out, flush=True)
+    n = 0
+    while args.count == 0 or n < args.count:
+        st = lfa.status()
+        vals = "".join(f" {lfa.read(name) * scale:>13.5g}" for name, _, scale in WATCHED)
+        fault = f"  fault: {st['fault']}" if st.get("fault") else ""
+        print(f"{st['time']:>10.2f} {st['state']:<12}{vals}{fault}", file=out, flush=True)
+        n += 1
+        if args.count == 0 or n < args.count:
+            time.sleep(args.interval)
+
+
+def cmd_ctl(args) -> int:
+    from lfa_driver import LFA, LFAError
+
+    from ..errors import ParameterError
+
+    interval = positive("--interval", args.interval, "s", high=60.0, low=0.05)
+    args.interval = interval
+    if args.count < 0:
+        raise ParameterError("--count", args.count, "a whole number >= 0 (0: until Ctrl-C)")
+    timeout = positive("--timeout", args.timeout, "s", high=600.0)
+    try:
+        with LFA(args.endpoint, timeout=timeout) as lfa:
+            if args.action == "status":
+                st = lfa.status()
+                info = lfa.identify()
+                values = {name: lfa.read(name) for name, _, _ in WATCHED}
+                payload = {**st, "scene": info["scene"], "session": info["session"], **values}
+                lines = [
+                    f"{info['instrument']} at {args.endpoint}: scene {info['scene']}, state {st['state']}"
+                    + (f", fault: {st['fault']}" if st["fault"] else "")
+                    + (", controlled by a client" if st["controlled"] else ", nobody in control"),
+                    f"  instrument time {st['time']:.3f} s, block {st['seq']}",
+                ]
+                lines += [f"  {name:<16} {values[name] * sc:.6g} {u}" for name, u, sc in WATCHED]
+                if st.get("recording"):
+                    r = st["recording"]
+                    err = f": {r['error']}" if r["error"] else ""
+                    lines.append(f"  recording to {r['file']} ({r['entry']}){err}")
+                emit(args, payload, "\n".join(lines))
+            elif args.action == "watch":
+                _watch(lfa, args, sys.stdout)
+            else:
+                text = _ctl_do(lfa, args.action)
+                emit(args, {"action": args.action, "state": lfa.read("state")}, text)
+    except LFAError as exc:
+        print(f"lfa-sim ctl {args.action}: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -72,6 +168,23 @@ def register(sub) -> None:
         "--client-keys", default=None, help="folder of the admitted clients' public NAME.key files"
     )
     sv.set_defaults(func=cmd_serve)
+    ct = sub.add_parser(
+        "ctl",
+        help="the instrument from the shell: status, stop, retract, clear-fault, tare, watch",
+        description="Look at a served instrument, or act on it: status (state, fault, the last measured "
+        "values), stop (the stage), retract (the tip), clear-fault (once retracted), tare (zero the "
+        "forces, the tip out of contact), watch (live values until Ctrl-C). The actions take the control "
+        "lease for their time, and fail with a message if another client holds it.",
+    )
+    ct.add_argument("action", choices=("status", "stop", "retract", "clear-fault", "tare", "watch"))
+    ct.add_argument("--endpoint", default="tcp://127.0.0.1:5555", help="the instrument's command socket")
+    ct.add_argument("--timeout", default="5", metavar="S", help="seconds to wait for each reply (default 5)")
+    ct.add_argument("--interval", default="0.5", metavar="S", help="watch: s between lines (default 0.5)")
+    ct.add_argument(
+        "--count", type=int, default=0, metavar="N", help="watch: lines (default 0: until Ctrl-C)"
+    )
+    add_json(ct)
+    ct.set_defaults(func=cmd_ctl)
     ky = sub.add_parser("keys", help="make a CurveZMQ key pair for serve or for a client")
     ky.add_argument("folder", help="where to write NAME.key (public) and NAME.key_secret")
     ky.add_argument("--name", default="lfa", help="file name stem: letters, digits, _ or - (default lfa)")

@@ -10,7 +10,39 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..writers import RunWriter
-from .common import add_json, emit, positive, progress_bar
+from .common import add_json, announce_compile, emit, positive, progress_bar
+
+#: the longest run (s of instrument time): its judged channels are held in memory (16 B a sample)
+MAX_RUN = 3600.0
+#: the channels the regime and the numbers printed are computed from
+JUDGED = ("lateral_force", "stage_position", "normal_force", "depth", "flags")
+
+
+def _acquire(eng, duration: float, writer, bar):
+    """Run the engine for ``duration``: the judged channels whole, the flags seen, the seconds
+    spent writing."""
+    kept = {name: [] for name in JUDGED}  # the channels the regime is judged on, whole
+    flags = 0
+    t_writing = 0.0
+    try:
+        for block in eng.run(duration):
+            if writer:
+                tw = time.perf_counter()
+                writer.add(block)
+                t_writing += time.perf_counter() - tw
+            for name in JUDGED:
+                kept[name].append(block.data[name].astype(np.float32 if name != "stage_position" else float))
+            flags |= int(np.bitwise_or.reduce(block.data["flags"].astype(np.int64)))
+            if bar:
+                bar.update(block.n / eng.sample_rate)
+    finally:
+        if bar:
+            bar.close()
+        if writer:
+            tw = time.perf_counter()
+            writer.close()
+            t_writing += time.perf_counter() - tw
+    return {k: np.concatenate(v).astype(float) for k, v in kept.items()}, flags, t_writing
 
 
 def cmd_run(args) -> int:
@@ -20,62 +52,46 @@ def cmd_run(args) -> int:
     sc = scenes.load(args.scene)
     if args.set:
         sc = scenes.with_overrides(sc, args.set)
-    duration = positive("--duration", args.duration, "s")
+    duration = positive("--duration", args.duration, "s", high=MAX_RUN, low=1e-3)
     if args.out:
         ext = os.path.splitext(args.out)[1].lower()
         if ext not in (".h5", ".hdf5", ".csv", ".png"):
             raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
     eng = sc.engine()
+    announce_compile("tick loop")
     compile_s = eng.warm_up()
     rate = eng.sample_rate
     n_total = int(round(duration * rate))
-    keep_from = n_total // 2
     bar = progress_bar(duration, not args.json and sys.stderr.isatty() and duration >= 5)
     writer = RunWriter(args.out, sc, CHANNEL_UNITS) if args.out else None
-    kept = []
-    flags = 0
-    done = 0
     t0 = time.perf_counter()
-    t_writing = 0.0
-    try:
-        for block in eng.run(duration):
-            if writer:
-                tw = time.perf_counter()
-                writer.add(block)
-                t_writing += time.perf_counter() - tw
-            if done + block.n > keep_from:
-                start = max(0, keep_from - done)
-                kept.append({k: v[start:] for k, v in block.data.items()})
-            flags |= int(np.bitwise_or.reduce(block.data["flags"].astype(np.int64)))
-            done += block.n
-            if bar:
-                bar.update(block.n / rate)
-    finally:
-        if bar:
-            bar.close()
-        if writer:
-            tw = time.perf_counter()
-            writer.close()
-            t_writing += time.perf_counter() - tw
+    data, flags, t_writing = _acquire(eng, duration, writer, bar)
     wall = time.perf_counter() - t0
     simulating = max(wall - t_writing, 1e-9)  # the speed of the instrument, not of the disk
-    half = {k: np.concatenate([b[k] for b in kept]) for k in kept[0]}
-    reg = measure.regime(half["lateral_force"], rate, whole=True)
+    reg = measure.record_regime(data, rate)
+    # the numbers below are over what was judged, or (undetermined) over the second half
+    judged = slice(data["lateral_force"].size - int(round(reg["judged_s"] * rate)), None)
+    if not reg["judged_s"]:
+        judged = slice(data["lateral_force"].size // 2, None)
+    part = {k: v[judged] for k, v in data.items()}
     payload = {
         "scene": sc.name,
         "duration_s": duration,
         "samples": n_total,
         "sample_rate_Hz": rate,
         "regime": reg["regime"],
+        "regime_why": reg["why"],
+        "judged_s": reg["judged_s"],
+        "loading_transient_s": reg["transient_s"],
         "period_s": reg["period_s"],
         "normal_force_setpoint_N": sc.normal_force,
         "normal_force_excursion_rel": measure.normal_force_excursion(
-            half["normal_force"], sc.normal_force, whole=True
+            part["normal_force"], sc.normal_force, whole=True
         ),
-        "lateral_force_min_N": float(half["lateral_force"].min()),
-        "lateral_force_max_N": float(half["lateral_force"].max()),
-        "depth_min_m": float(half["depth"].min()),
-        "depth_max_m": float(half["depth"].max()),
+        "lateral_force_min_N": float(part["lateral_force"].min()),
+        "lateral_force_max_N": float(part["lateral_force"].max()),
+        "depth_min_m": float(part["depth"].min()),
+        "depth_max_m": float(part["depth"].max()),
         "phase": eng.phase,
         "flags_seen": [name for bit, name in FLAG_NAMES.items() if flags & bit],
         "realtime_factor": duration / simulating,
@@ -87,15 +103,25 @@ def cmd_run(args) -> int:
     if args.out:
         payload["out"] = args.out
     per = "-" if reg["period_s"] is None else f"{reg['period_s']:.4g} s"
-    lines = [
-        f"scene {sc.name}: {duration:g} s at {rate:g} Hz, {eng.phase} at the end",
-        f"regime (second half, measured): {reg['regime']}   period: {per}",
+    over = (
+        f"the last {reg['judged_s']:.3g} s, after a loading transient of {reg['transient_s']:.3g} s"
+        if reg["judged_s"]
+        else "the second half"
+    )
+    lines = [f"scene {sc.name}: {duration:g} s at {rate:g} Hz, {eng.phase} at the end"]
+    if reg["regime"] == "undetermined":
+        lines.append(f"regime (measured): undetermined: {reg['why']}")
+    else:
+        lines.append(f"regime (measured, sliding part): {reg['regime']}   period: {per}")
+    lines += [
+        f"  over {over}:",
         f"  lateral force {payload['lateral_force_min_N']:.5g} .. {payload['lateral_force_max_N']:.5g} N",
         f"  normal force  setpoint {sc.normal_force:g} N, largest excursion "
         f"{100 * payload['normal_force_excursion_rel']:.2f} %",
         f"  depth         {payload['depth_min_m']:.4g} .. {payload['depth_max_m']:.4g} m",
         f"  {simulating:.2f} s simulating: {payload['realtime_factor']:.0f}x faster than real time"
-        + (f" ({t_writing:.2f} s writing {args.out})" if args.out else ""),
+        + (f" ({t_writing:.2f} s writing {args.out})" if args.out else "")
+        + (f"; compiling first took {compile_s:.1f} s" if compile_s > 1.0 else ""),
     ]
     lines += [f"  flag seen: {f}" for f in payload["flags_seen"]]
     lines += [f"  warning: {w}" for w in eng.warnings]

@@ -230,7 +230,9 @@ def register(sub) -> None:
         description="Regenerate Figs. 7, 8(a-d), 9 and 10 of the paper as PNG files "
         "(Figs. 9 and 10 integrate Eq. (26): about a second).",
     )
-    f.add_argument("--out", default="docs", help="output folder (default docs)")
+    f.add_argument(
+        "--out", default="figures", help="output folder (default figures; the README's are in docs/)"
+    )
     f.add_argument(
         "--only",
         nargs="+",

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
+import time
 
 from .. import schema
 from ..errors import ParameterError
 from ..writers import write_trace
-from .common import add_model_set, emit, model_params, operating_help, positive
+from .common import add_model_set, announce_compile, emit, model_params, operating_help, positive
 
 
 def _operating_point(args):
@@ -67,25 +68,26 @@ def cmd_simulate(args) -> int:
 
     p = model_params(args)
     fn, vs = _operating_point(args)
-    duration = positive("--duration", args.duration, "s")
+    from ..trajectory.run import MAX_SAMPLES
+
+    rate = positive("--sample-rate", args.sample_rate, "Hz", high=1e7, low=1.0)
+    # a trajectory is held whole: at most MAX_SAMPLES samples, at least two
+    duration = positive("--duration", args.duration, "s", high=MAX_SAMPLES / rate, low=2.0 / rate)
     target = positive("--error-target", args.error_target, "")
-    rate = positive("--sample-rate", args.sample_rate, "Hz")
     rtol = None if args.rtol is None else positive("--rtol", args.rtol, "")
     if args.out:
         ext = os.path.splitext(args.out)[1].lower()
         if ext not in (".h5", ".hdf5", ".csv", ".png"):
             raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
-    tr = simulate(
-        p,
-        fn,
-        vs,
-        duration,
-        model=args.model,
-        sample_rate=rate,
-        rtol=rtol,
-        error_target=target,
-        start=args.start,
-    )
+    opts = dict(model=args.model, sample_rate=rate, rtol=rtol, error_target=target, start=args.start)
+    compile_s = 0.0
+    if announce_compile("integrators"):
+        # a short run through the same kernels compiles them, so that the time reported for the
+        # solve below is the solve's
+        tick = time.perf_counter()
+        simulate(p, fn, vs, min(duration, max(0.01, 2.0 / rate)), **opts)
+        compile_s = time.perf_counter() - tick
+    tr = simulate(p, fn, vs, duration, **opts)
     res = analyse(tr)
     payload = {
         "model": tr.plan.model,
@@ -94,6 +96,7 @@ def cmd_simulate(args) -> int:
         "energy_residual": tr.energy_residual,
         "solver": tr.stats,
         "solve_seconds": tr.seconds,
+        "compile_seconds": compile_s,
         "samples": int(tr.time.size),
         "sample_rate_Hz": rate,
         "warnings": tr.warnings,
@@ -110,7 +113,8 @@ def cmd_simulate(args) -> int:
             "(second half)",
             f"  depth         {res['depth_min_m']:.6g} .. {res['depth_max_m']:.6g} m",
             f"  energy balance residual {tr.energy_residual:.2e} (relative to the drive's work)",
-            f"  {tr.stats['steps']} steps, rtol {tr.stats['rtol']:g}, {tr.seconds:.3f} s",
+            f"  {tr.stats['steps']} steps, rtol {tr.stats['rtol']:g}, {tr.seconds:.3f} s solving"
+            + (f" (compiling first took {compile_s:.1f} s)" if compile_s else ""),
         ]
         + [f"  warning: {w}" for w in tr.warnings]
     )

@@ -17,8 +17,16 @@ from ..errors import ParameterError, SolverError
 from ..instrument.assembly import Instrument
 from ..instrument.controller import C_OUTPUT, LOOP_GAIN, LOOP_SETPOINT, LOOP_TI, N_CONTROLLER, pi_bumpless
 from ..instrument.daq import F_PIEZO, N_FILTER_STATE, biquad_settle
-from ..instrument.heads import HEAD_S, HV_NOMINAL_LATERAL, HV_NOMINAL_NORMAL, HeadNoise, pack_heads
+from ..instrument.heads import (
+    HEAD_OFFSET,
+    HEAD_S,
+    HV_NOMINAL_LATERAL,
+    HV_NOMINAL_NORMAL,
+    HeadNoise,
+    pack_heads,
+)
 from ..instrument.piezo import N_PIEZO, piezo_settle
+from ..instrument.springs import K_LL, K_LN, K_NL, K_NN
 from ..instrument.stage import N_STAGE, S_COMMAND, S_POSITION, S_SPEED
 from ..numerics import ros2
 from ..numerics.sprung_ros2 import cache as sprung_cache
@@ -30,6 +38,8 @@ from .layout import (
     CHANNELS,
     CONTACT_DETECT,
     E_CMD,
+    E_DL,
+    E_DN,
     E_EREF,
     E_EXT,
     E_FNMEAS,
@@ -62,6 +72,9 @@ from .layout import (
     ST_SURFACE,
 )
 from .ticks import Settings, State, Work, advance
+
+#: the largest head offset a tare may set (m): the schema's limit on a head's offset
+TARE_LIMIT = 1e-3
 
 
 @dataclass
@@ -313,6 +326,31 @@ class Engine:
         self._c.kn[:] = springs.pack_stiffness()
         self._c.hv[HV_NOMINAL_LATERAL + HEAD_S] = lateral_sensitivity
         self._c.hv[HV_NOMINAL_NORMAL + HEAD_S] = normal_sensitivity
+
+    def tare(self, lateral_force: float, normal_force: float):
+        """Zero the force channels: ``lateral_force`` and ``normal_force`` (N, the mean measured
+        with the tip out of contact) are read as zero from now on.  The heads' nominal offsets
+        (the deflection each reads as zero) take the deflections those forces mean, through the
+        nominal stiffness matrix, as a real instrument's tare does."""
+        for name, v in (("lateral_force", lateral_force), ("normal_force", normal_force)):
+            if not math.isfinite(v):
+                raise ParameterError(name, v, "a finite force in N")
+        c = self._c
+        k = np.array([[c.kn[K_NN], c.kn[K_NL]], [c.kn[K_LN], c.kn[K_LL]]])
+        d_n, d_l = np.linalg.solve(k, [normal_force, lateral_force])
+        for start, d in ((HV_NOMINAL_LATERAL, d_l), (HV_NOMINAL_NORMAL, d_n)):
+            off = c.hv[start + HEAD_OFFSET] + d
+            if abs(off) > TARE_LIMIT:
+                raise ParameterError(
+                    "tare",
+                    off,
+                    f"a head offset within {TARE_LIMIT:g} m (the signal is not the drift of a "
+                    "free head: is the tip out of contact?)",
+                )
+            c.hv[start + HEAD_OFFSET] = off
+        # the inversion's last deflections follow, so that the next sample starts on the new zero
+        self._s.es[E_DL] -= d_l
+        self._s.es[E_DN] -= d_n
 
     def use_reference_sample(self, rigid: bool = True):
         """Swap the sample for a rigid reference with a lateral stop at the stage's origin."""

@@ -331,9 +331,11 @@ def ticks(
             flags |= FLAG_ADC_LATERAL
         if over_n:
             flags |= FLAG_ADC_NORMAL
-        if abs(vl) >= NEAR_PEAK * vpk_l:
+        # near the peak, from the voltage; past it, from the head's sum signal (the light it
+        # gets back falls once the mirror is beyond the peak), which the voltage alone cannot say
+        if abs(vl) >= NEAR_PEAK * vpk_l or abs(sub_dx[q - 1]) > w_l:
             flags |= FLAG_PEAK_LATERAL
-        if abs(vn) >= NEAR_PEAK * vpk_n:
+        if abs(vn) >= NEAR_PEAK * vpk_n or abs(sub_dz[q - 1]) > w_n:
             flags |= FLAG_PEAK_NORMAL
         # 6. calibrated channels (nominal constants)
         d_l = inverse_scurve(vl, ns_l, nw_l, es[E_DL] + noff_l) - noff_l

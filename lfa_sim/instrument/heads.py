@@ -8,7 +8,8 @@ linear near zero with sensitivity ``S`` (V/m), peaks of ``+-S w e^-1/2`` at
 ``d = +-w``, and falling past them: beyond a peak a voltage no longer says
 which side of it the mirror is (the ambiguity a real head has).  The
 instrument inverts the curve on its monotonic branch with its *nominal*
-``S`` and ``w``; a signal near or past a peak is flagged.
+``S`` and ``w``; a signal near a peak is flagged, and so is a mirror past
+it (which a real head's sum signal, the light it gets back, tells).
 
 Noise, in metres of deflection at the head's output, from a seeded generator
 so that a run is reproducible: white (default 10 nm rms per sample at 10

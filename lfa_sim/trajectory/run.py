@@ -324,6 +324,10 @@ class Run:
         }
 
 
+#: samples a trajectory held in memory may have (simulate returns every one)
+MAX_SAMPLES = 5e7
+
+
 def simulate(p: Parameters, normal_force, drive_speed, duration, **kw) -> Trajectory:
     """Integrate one scene over ``duration`` (s) on the sample grid, from ``t = 0``.
 
@@ -340,6 +344,18 @@ def simulate(p: Parameters, normal_force, drive_speed, duration, **kw) -> Trajec
     model, rtol, error_target = o.model, o.rtol, o.error_target
     if not (duration > 0 and math.isfinite(duration)):
         raise ParameterError("duration", duration, "a finite number > 0 s")
+    samples = duration * o.sample_rate
+    if samples > MAX_SAMPLES:
+        raise ParameterError(
+            "duration", duration,
+            f"at most {MAX_SAMPLES / o.sample_rate:g} s at {o.sample_rate:g} Hz: a trajectory is held in "
+            f"memory, {MAX_SAMPLES:.0e} samples (about {MAX_SAMPLES * 64 / 2**30:.0f} GiB) at most; lower "
+            "the duration or the sample rate, or step a Run block by block",
+        )  # fmt: skip
+    if samples < 2:
+        raise ParameterError(
+            "duration", duration, f"at least two samples: >= {2 / o.sample_rate:g} s at {o.sample_rate:g} Hz"
+        )
     if model not in MODELS:
         raise ParameterError("model", model, "one of " + ", ".join(MODELS))
     if not (error_target > 0 and math.isfinite(error_target)):

@@ -23,7 +23,7 @@ import msgpack
 import numpy as np
 
 VERSION = "lfa-zmq/1.0"
-MAX_MESSAGE = 1 << 16  # bytes, a request frame: refused before it is unpacked
+MAX_MESSAGE = 1 << 14  # bytes, a request frame: refused before it is unpacked
 MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
 MAX_TEXT = 1000  # characters of an error text (the string limit of a frame is 4096)
 LIMITS = dict(
@@ -169,6 +169,8 @@ def _check_id(rid):
 
 
 def encode_request(req: Request) -> bytes:
+    """A request frame; one the other end would refuse (over the size or string limits) is
+    refused here, with the reason, rather than sent."""
     msg = {"v": VERSION, "id": req.id, "op": req.op}
     if req.name is not None:
         msg["name"] = req.name
@@ -178,13 +180,20 @@ def encode_request(req: Request) -> bytes:
         msg["args"] = req.args
     if req.client is not None:
         msg["client"] = req.client
-    return pack(msg)
+    frame = pack(msg)
+    unpack(frame)  # within the limits the instrument unpacks with
+    return frame
 
 
 def decode_request(frame: bytes) -> Request:
     """A validated request; otherwise an :class:`LFAError` whose ``request_id`` is the request's
-    id where it could be read (the frame is unpacked once)."""
-    msg = unpack(frame)
+    id where it could be read (the frame is unpacked once, or its first keys read again when it
+    breaks the limits)."""
+    try:
+        msg = unpack(frame)
+    except LFAError as exc:
+        exc.request_id = _leading_id(frame)
+        raise
     rid = None
     if isinstance(msg, dict):
         try:
@@ -223,6 +232,24 @@ def _request(msg) -> Request:
     return Request(id=msg["id"], op=op, name=name, value=msg.get("value"), args=args, client=client)
 
 
+def _leading_id(frame) -> int | str | None:
+    """The ``id`` of a map whose first few keys hold it, read without unpacking the rest."""
+    try:
+        u = msgpack.Unpacker(raw=False, max_buffer_size=len(frame) + 1, **LIMITS)
+        u.feed(bytes(frame))
+        n = u.read_map_header()
+        for _ in range(min(n, 8)):
+            key = u.unpack()
+            if key == "id":
+                rid = u.unpack()
+                _check_id(rid)
+                return rid
+            u.skip()
+    except Exception:  # noqa: BLE001 - hostile input: no id then
+        return None
+    return None
+
+
 def request_id_of(frame: bytes):
     """The id of a (possibly invalid) request, for the error reply; None if unreadable."""
     try:
@@ -251,7 +278,7 @@ def encode_blocks_reply(rid, frames: list) -> bytes:
     p = msgpack.Packer(use_bin_type=True)
     head = p.pack_map_header(4) + p.pack("v") + p.pack(VERSION) + p.pack("id") + p.pack(rid)
     head += p.pack("ok") + p.pack(True) + p.pack("value") + p.pack_array_header(len(frames))
-    out = head + b"".join(frames)
+    out = b"".join([head, *frames])
     if len(out) > MAX_BLOCK:
         raise ProtocolError(f"reply of {len(out)} bytes exceeds {MAX_BLOCK}")
     return out

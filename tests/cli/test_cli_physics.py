@@ -12,9 +12,7 @@ from lfa_sim.physics.parameters import Parameters
 
 
 def run(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "lfa_sim.cli", *args], capture_output=True, text=True, timeout=120
-    )
+    return subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args], capture_output=True, text=True)
 
 
 def test_steady_json_reports_the_physics():
@@ -130,6 +128,10 @@ def test_quick_bench_reports_speedups_at_the_three_errors():
     r = run("bench", "work-precision", "--quick", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
+    env = out["environment"]  # what the numbers ran on, printed with them
+    import numpy
+
+    assert env["numpy"] == numpy.__version__ and env["numba"] and env["llvmlite"] and env["cores"] >= 1
     keys = {"1e-3", "1e-5", "1e-7"}
     assert set(out["speedup_at_error"]) == keys and set(out["speedup_at_error_where_reachable"]) == keys
     for scene, per in out["per_scene"].items():

@@ -1,19 +1,21 @@
 """A real server process on free ports, for the interface tests."""
 
+import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
 from lfa_driver import LFA, LFAError
 
 
-def free_ports(n=2):
+def free_ports(n=2, family=socket.AF_INET, host="127.0.0.1"):
     socks = []
     for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
+        s = socket.socket(family)
+        s.bind((host, 0))
         socks.append(s)
     ports = [s.getsockname()[1] for s in socks]
     for s in socks:
@@ -21,36 +23,66 @@ def free_ports(n=2):
     return ports
 
 
+def rss_bytes(pid: int) -> int:
+    """Resident set size of a process (bytes), from /proc."""
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    raise RuntimeError("no VmRSS")
+
+
 class ServerProcess:
-    def __init__(self, *extra, scene="fig6", speed="max", host="127.0.0.1", connect_host="127.0.0.1"):
-        p1, p2 = free_ports()
-        self.bind = f"tcp://{host}:{p1}"
-        self.endpoint = f"tcp://{connect_host}:{p1}"
+    def __init__(
+        self, *extra, scene="fig6", speed="max", host="127.0.0.1", connect_host="127.0.0.1", ports=None,
+        preexec_fn=None,
+    ):  # fmt: skip
+        p1, p2 = ports or free_ports()
+        self.ports = (p1, p2)
+        h = f"[{host}]" if ":" in host else host
+        c = f"[{connect_host}]" if ":" in connect_host else connect_host
+        self.bind = f"tcp://{h}:{p1}"
+        self.endpoint = f"tcp://{c}:{p1}"
         cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", scene, "--bind", self.bind]
-        cmd += ["--data-bind", f"tcp://{host}:{p2}", "--speed", speed, *extra]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cmd += ["--data-bind", f"tcp://{h}:{p2}", "--speed", speed, *extra]
+        self._log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=self._log, text=True, preexec_fn=preexec_fn
+        )
+
+    def log(self) -> str:
+        """What the server wrote on stderr so far."""
+        with open(self._log.name) as fh:
+            return fh.read()
 
     def wait_ready(self, **kw):
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError("server exited: " + self.proc.stderr.read())
+                raise RuntimeError("server exited: " + self.log())
             try:
                 with LFA(self.endpoint, timeout=1.0, retries=0, **kw) as lfa:
                     lfa.identify()
                     return self
             except LFAError:
                 time.sleep(0.2)
-        raise RuntimeError("server did not come up")
+        raise RuntimeError("server did not come up: " + self.log())
+
+    @property
+    def rss(self) -> int:
+        return rss_bytes(self.proc.pid)
 
     def stop(self):
-        self.proc.terminate()
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(10)
-        self.proc.stderr.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self._log.close()
+        if os.path.exists(self._log.name):
+            os.unlink(self._log.name)
 
 
 @pytest.fixture

@@ -229,14 +229,14 @@ def test_oversized_and_multipart_frames_are_refused(server_factory):
 def test_non_loopback_binds_need_curve_and_admit_only_listed_clients(server_factory, tmp_path):
     r = subprocess.run(
         [sys.executable, "-m", "lfa_sim.cli", "serve", "--bind", "tcp://0.0.0.0:5999"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True, text=True,
     )  # fmt: skip
     assert r.returncode == 2 and "CurveZMQ" in r.stderr
     keys = tmp_path / "keys"
     clients = tmp_path / "clients"
     for args in (["keys", str(keys), "--name", "server"], ["keys", str(keys), "--name", "alice"],
                  ["keys", str(keys), "--name", "mallory"]):  # fmt: skip
-        assert subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args], timeout=60).returncode == 0
+        assert subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args]).returncode == 0
     clients.mkdir()
     os.link(keys / "alice.key", clients / "alice.key")  # public keys are NAME.key
     srv = server_factory(

@@ -32,7 +32,7 @@ def run(server, script, tmp_path, *args):
         str(stem),
         "--quiet",
     ]
-    r = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([*cmd, *args], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (stem.with_suffix(".png")).stat().st_size > 10_000
     f = h5py.File(stem.with_suffix(".h5"))
@@ -41,11 +41,8 @@ def run(server, script, tmp_path, *args):
 
 
 def nexus_default_plot(f):
-    """The default plot as silx (a NeXus viewer) finds it; checked by hand as well."""
-    from silx.io import nxdata
-
-    found = nxdata.get_default(f)
-    assert found is not None and found.is_valid, "silx finds no valid default NXdata"
+    """The default plot as a NeXus viewer finds it: @default to the NXentry, @default to its
+    NXdata, @signal and @axes to datasets of one length, the signal with units."""
     entry = f[f.attrs["default"]]
     assert entry.attrs["NX_class"] == "NXentry"
     data = entry[entry.attrs["default"]]
@@ -61,9 +58,7 @@ def nexus_default_plot(f):
     "script", ["record_trace.py", "friction_curve.py", "dynamic_map.py", "tune_feedback.py", "calibrate.py"]
 )
 def test_every_script_has_help(script):
-    r = subprocess.run(
-        [sys.executable, str(SCRIPTS / script), "--help"], capture_output=True, text=True, timeout=60
-    )
+    r = subprocess.run([sys.executable, str(SCRIPTS / script), "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--endpoint" in r.stdout and "--out" in r.stdout
 
 

@@ -1,0 +1,306 @@
+"""``lfa-sim bench abuse``: the served instrument under attack, one attack at a time.
+
+A server runs fig6 at real time.  A well-behaved *bystander* holds the control
+lease, slides at 10 um/s, pings the command socket every 10 ms and subscribes to
+the data.  Then each attack runs for ``seconds`` from eight attacker processes at
+full rate (as fast as the server takes their frames).  Each row says what was
+sent, whether the server is alive and still sliding for its controller, the
+server's resident memory before and after, and the bystander's command round
+trip (p50, p99) and missed blocks during the attack.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ATTACKS = {
+    "garbage frames": "random bytes, 1-200 long",
+    "heavy frames": "valid-looking 64 KiB requests, slow to unpack",
+    "oversized frames": "frames over the size limit (each drops the peer, which reconnects)",
+    "many-frame messages": "messages of 300 frames, each just under the size limit",
+    "fetch, never read": "fetches of 100 blocks whose replies are never read",
+    "fetch the ring": "fetches of 100 blocks, read",
+    "lease races": "lease acquire, renew and release with made-up tokens",
+    "connect and close": "a new connection for every request",
+}
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _rss(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def _heavy_frame() -> bytes:
+    import lfa_protocol as P
+    import msgpack
+
+    inner = {f"k{i}": [i, -i, float(i)] for i in range(200)}
+    frame = msgpack.packb({"v": P.VERSION, "id": 1, "op": "ping", "args": {f"a{j}": inner for j in range(4)}})
+    return frame[: P.MAX_MESSAGE - 16] if len(frame) > P.MAX_MESSAGE else frame
+
+
+class _Attack:
+    """One attacker's socket and its frames; ``send(n)`` sends the n-th message of ``kind``."""
+
+    def __init__(self, kind: str, endpoint: str):
+        import lfa_protocol as P
+        import zmq
+
+        self.P, self.zmq = P, zmq
+        self.kind, self.endpoint = kind, endpoint
+        self.rng = np.random.default_rng(os.getpid())
+        self.s = self.sock()
+        if kind == "fetch, never read":
+            self.s.setsockopt(zmq.RCVHWM, 1)
+        self.heavy = _heavy_frame()
+        self.big = b"\x00" * (P.MAX_MESSAGE + 4096)
+        self.part = b"\x01" * (P.MAX_MESSAGE - 64)  # each frame just under the size check
+        self.seq = None
+
+    def sock(self):
+        s = self.zmq.Context.instance().socket(self.zmq.DEALER)
+        s.setsockopt(self.zmq.LINGER, 0)
+        s.setsockopt(self.zmq.SNDHWM, 20)
+        s.connect(self.endpoint)
+        return s
+
+    def reconnect(self):
+        self.s.close(linger=0)
+        self.s = self.sock()
+
+    def request(self, n, op, **kw):
+        self.s.send(self.P.encode_request(self.P.Request(id=n, op=op, **kw)), self.zmq.NOBLOCK)
+
+    def send(self, n: int):
+        kind, s, NB = self.kind, self.s, self.zmq.NOBLOCK
+        if kind == "garbage frames":
+            s.send(self.rng.bytes(int(self.rng.integers(1, 200))), NB)
+        elif kind == "heavy frames":
+            s.send(self.heavy, NB)
+        elif kind == "oversized frames":
+            s.send(self.big, NB)
+            time.sleep(0.01)
+            self.reconnect()
+        elif kind == "many-frame messages":
+            s.send_multipart([self.part] * 300, NB)
+        elif kind in ("fetch, never read", "fetch the ring"):
+            self.fetch(n)
+        elif kind == "lease races":
+            self.request(n, "lease", value=("acquire", "renew", "release")[n % 3], client=f"t{n}")
+        elif kind == "connect and close":
+            self.request(n, "ping")
+            s.poll(100)
+            self.reconnect()
+
+    def fetch(self, n: int):
+        if self.seq is None:
+            self.s.send(self.P.encode_request(self.P.Request(id=0, op="status")))
+            if self.s.poll(5000):
+                self.seq = self.P.decode_reply(self.s.recv())["value"]["seq"]
+            return
+        a = max(0, self.seq - 500)
+        self.request(n, "fetch", args={"from_seq": a, "to_seq": a + 99})
+
+
+def _attacker(kind: str, endpoint: str, stop, counter):
+    """One attacker process: sends ``kind`` as fast as the server takes it, until ``stop``.
+
+    It runs in the scheduler's idle class (or at the lowest priority): on a machine of two
+    cores, eight busy attackers would otherwise take the cores from the server and the
+    bystander alike, and the bench would measure the operating system's scheduler rather than
+    the server (attackers are usually on other machines)."""
+    import zmq
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+    parent = os.getppid()
+    a = _Attack(kind, endpoint)
+    n = 0
+    while not stop.is_set() and os.getppid() == parent:  # an orphan stops
+        try:
+            a.send(n)
+            n += 1
+        except zmq.Again:
+            time.sleep(0.0005)
+        if kind != "fetch, never read":
+            while a.s.poll(0):
+                a.s.recv_multipart()
+    with counter.get_lock():
+        counter.value += n
+    a.s.close(linger=0)
+
+
+def _bystander(endpoint: str, stop, out):
+    """The well-behaved controller: slides, pings every 10 ms, counts the blocks it receives."""
+    import gc
+    import threading
+
+    import lfa_protocol as P
+    import zmq
+    from lfa_driver import LFA
+
+    pings, seqs = [], []
+    gc.freeze()  # its imports out of the collector's way: the pauses measured are the server's
+    with LFA(endpoint, timeout=10) as lfa:
+        data = lfa.identify()["data_endpoint"]
+        sub = zmq.Context.instance().socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)
+        sub.connect(data)
+        done = threading.Event()
+
+        def listen():
+            while not done.is_set():
+                if sub.poll(100):
+                    seqs.append((time.monotonic(), P.decode_block(sub.recv_multipart()[1])["seq"]))
+
+        t = threading.Thread(target=listen)
+        t.start()
+        with lfa.control():
+            lfa.do("home_stage")
+            lfa.approach(normal_force=7.2e-3)
+            lfa.set_drive_speed(10e-6)
+            lfa.start()
+            out.put(("ready", None))
+            while not stop.is_set():
+                tick = time.perf_counter()
+                lfa.request("ping")
+                pings.append((time.monotonic(), time.perf_counter() - tick))
+                time.sleep(0.01)
+            state = lfa.read("state")
+            lfa.stop()
+        done.set()
+        t.join()
+        sub.close(linger=0)
+    out.put(("result", {"pings": pings, "seqs": seqs, "state": state}))
+
+
+def abuse(seconds: float = 10.0, attackers: int = 8, progress=print) -> dict:
+    p1, p2 = _free_port(), _free_port()
+    endpoint = f"tcp://127.0.0.1:{p1}"
+    cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", "fig6", "--bind", endpoint,
+           "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime"]  # fmt: skip
+    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ctx = multiprocessing.get_context("spawn")
+    rows = []
+    try:
+        _wait_for(endpoint)
+        _fill_ring(endpoint)
+        stop_by, out = ctx.Event(), ctx.Queue()
+        by = ctx.Process(target=_bystander, args=(endpoint, stop_by, out), daemon=True)
+        by.start()
+        assert out.get(timeout=120)[0] == "ready"
+        time.sleep(2.0)
+        windows = [("none (baseline)", time.monotonic(), None, 0)]
+        rss = {"none (baseline)": (_rss(server.pid), None)}
+        time.sleep(seconds)
+        windows[0] = (*windows[0][:2], time.monotonic(), 0)
+        rss["none (baseline)"] = (rss["none (baseline)"][0], _rss(server.pid))
+        for kind in ATTACKS:
+            progress(f"  attack: {kind} ...")
+            before = _rss(server.pid)
+            stop, counter = ctx.Event(), ctx.Value("q", 0)
+            procs = [
+                ctx.Process(target=_attacker, args=(kind, endpoint, stop, counter)) for _ in range(attackers)
+            ]
+            t0 = time.monotonic()
+            for p in procs:
+                p.start()
+            time.sleep(seconds)
+            peak = _rss(server.pid)
+            stop.set()
+            for p in procs:
+                p.join(30)
+            t1 = time.monotonic()
+            time.sleep(1.0)  # what the attack left queued drains
+            windows.append((kind, t0, t1, counter.value))
+            rss[kind] = (before, max(peak, _rss(server.pid)))
+        stop_by.set()
+        kind, res = out.get(timeout=60)
+        by.join(30)
+        alive = server.poll() is None
+        pings = np.array(res["pings"])
+        seqs = np.array(res["seqs"])
+        for kind, t0, t1, sent in windows:
+            w = pings[(pings[:, 0] >= t0) & (pings[:, 0] <= t1)][:, 1] * 1e3 if pings.size else np.zeros(0)
+            s = seqs[(seqs[:, 0] >= t0) & (seqs[:, 0] <= t1)][:, 1] if seqs.size else np.zeros(0)
+            missed = int(np.sum(np.diff(s) - 1)) if s.size > 1 else 0
+            expected = int(round((t1 - t0) / 0.1))
+            rows.append(
+                {
+                    "attack": kind,
+                    "what": ATTACKS.get(kind, "the bystander alone"),
+                    "sent": int(sent),
+                    "server_alive": alive,
+                    "rss_before_MB": rss[kind][0] / 2**20,
+                    "rss_after_MB": rss[kind][1] / 2**20,
+                    "rss_growth_MB": (rss[kind][1] - rss[kind][0]) / 2**20,
+                    "bystander_p50_ms": float(np.percentile(w, 50)) if w.size else None,
+                    "bystander_p99_ms": float(np.percentile(w, 99)) if w.size else None,
+                    "bystander_pings": int(w.size),
+                    "blocks_received": int(s.size),
+                    "blocks_published": expected,
+                    "blocks_missed": missed,
+                }
+            )
+        return {
+            "seconds_per_attack": seconds,
+            "attackers": attackers,
+            "rows": rows,
+            "server_alive": alive,
+            "bystander_still_sliding": res["state"] == "sliding",
+        }
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+def _fill_ring(endpoint: str):
+    """Run 70 s of instrument time at 20x, so that the ring of 600 blocks is full before the
+    memory is measured (at real time it would fill during the first attacks)."""
+    from lfa_driver import LFA
+
+    with LFA(endpoint, timeout=10) as lfa, lfa.control():
+        lfa.do("sim.time_scale", factor=20)
+        t0 = lfa.status()["time"]
+        while lfa.status()["time"] - t0 < 70.0:
+            time.sleep(0.2)
+        lfa.do("sim.time_scale", factor=1)
+
+
+def _wait_for(endpoint: str):
+    from lfa_driver import LFA, LFAError
+
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            with LFA(endpoint, timeout=1.0, retries=0) as lfa:
+                lfa.identify()
+            return
+        except LFAError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+__all__ = ["abuse", "ATTACKS"]
