@@ -30,7 +30,7 @@ from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from lfa_protocol import VERSION, LFAError, Request
+from lfa_protocol import VERSION, VERSIONS, LFAError, Request
 
 from . import __version__, scenes, schema
 from .engine import (
@@ -123,6 +123,11 @@ COMMANDS = {
     "tare": Command(
         ("idle",), "zero the force channels: the mean of the last second, the tip out of contact, reads 0 N"
     ),
+    "record": Command(
+        STATES, "record every block into the server's data folder, as NAME.h5 (a name, never a path)",
+        {"name": Quantity("", "the file's name, without .h5: letters, digits, _ and -", kind="str", high=64)},
+    ),
+    "stop_recording": Command(STATES, "stop recording; the file is closed"),
     "sim.reference_sample": Command(
         ("idle",), "a rigid reference sample with a lateral stop (calibration)",
         {"on": Quantity("", "true: the reference sample, false: the film", kind="bool")},
@@ -150,8 +155,12 @@ COMMANDS = {
 PUBLISHED = tuple(c for c in CHANNEL_SPECS if not c.simulated)
 RETRY_MEMORY = 64  # answers remembered per peer, for retried requests
 RETRY_PEERS = 256  # peers remembered (the least recently heard from is forgotten first)
+RECORD_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 SCENE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 TARE_BLOCKS = 10  # blocks a tare averages (1 s): the heads' 1/f noise averages down over that
+WAITS_PER_PEER = 16  # pending wait_until per client
+WAITS_ALL = 1024
+MAX_WAIT = 1e6  # s of instrument time a wait may reach ahead
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
 FETCH_BLOCKS = 100  # blocks one fetch returns at most
 
@@ -176,6 +185,8 @@ class Device:
         self._lease_until = -math.inf
         self.time_scale = 1.0  # instrument seconds per wall second; inf: as fast as it runs
         self.recording: dict | None = None  # the server's recording: file, entry, error
+        self.recorder_control = None  # the server's hook for do record / stop_recording
+        self._waits: list = []
         self._load(scenes.load(scene))
         self.now = now
 
@@ -235,6 +246,7 @@ class Device:
     def identify(self) -> dict:
         return {
             "protocol": VERSION,
+            "versions": list(VERSIONS),
             "instrument": "lateral force apparatus",
             "simulated": True,
             "software": f"lfa-sim {__version__}",
@@ -244,9 +256,10 @@ class Device:
             "channels": {name: CHANNEL_UNITS[name] for name in CHANNELS if not name.startswith("true_")},
         }
 
-    def describe(self) -> dict:
-        """Every parameter (units, limits, dtype, shape, description, readonly), the channels
-        of a block, the meaning of each flag bit, and the states each command is allowed in."""
+    def describe(self, v: str = VERSION) -> dict:
+        """Every parameter (units, limits, dtype, shape, precision, description, readonly, the
+        choices of an enum), the channels of a block, the meaning of each flag bit, and each
+        command: in 1.0 the states it is allowed in; in 1.1 those, its help and its arguments."""
         out = {}
         for name, par in PARAMETERS.items():
             out[name] = {**par.quantity.metadata(), "readonly": par.readonly}
@@ -255,7 +268,65 @@ class Device:
             for c in PUBLISHED
         }
         out["flags"] = {str(bit): text for bit, text in FLAG_NAMES.items()}
-        out["commands"] = {c: list(cmd.states) for c, cmd in COMMANDS.items()}
+        if v == "lfa-zmq/1.0":
+            out["commands"] = {c: list(cmd.states) for c, cmd in COMMANDS.items()}
+        else:
+            out["commands"] = {
+                c: {"states": list(cmd.states), "help": cmd.help,
+                    "args": {a: q.metadata() for a, q in cmd.args.items()}}
+                for c, cmd in COMMANDS.items()
+            }  # fmt: skip
+        return out
+
+    def snapshot(self) -> dict:
+        """What 1.1 publishes as events when it changes: the state, the fault, the writable
+        parameters, who controls, the recording."""
+        e = self.engine
+        return {
+            "state": self.state,
+            "fault": self.fault,
+            "normal_force_setpoint": e.setpoint,
+            "drive_speed": self.read("drive_speed"),
+            "loop_gain": e.loop_gain,
+            "loop_integral_time": e.loop_integral_time,
+            "controlled": self.lease_token is not None,
+            "recording": dict(self.recording) if self.recording else None,
+        }
+
+    # -- waiting for instrument time (1.1) -----------------------------------------------
+    def wait_until(self, peer, rid, target, v: str = VERSION) -> dict | None:
+        """The reply now if instrument time has reached ``target`` (s); else None, and the reply
+        comes from :meth:`due_waits` once it has (a repeated id from a peer waits once)."""
+        t = _checked("value", Quantity("s", "instrument time to wait for", 0.0, 1e9), target, "value")
+        if self.engine.time >= t:
+            return {"t": self.engine.time}
+        mine = [w for w in self._waits if w[0] == peer]
+        if any(w[1] == rid for w in mine):
+            return None
+        if len(mine) >= WAITS_PER_PEER or len(self._waits) >= WAITS_ALL:
+            raise LFAError("IsBusy", f"at most {WAITS_PER_PEER} waits per client may be pending", "value")
+        if t > self.engine.time + MAX_WAIT:
+            raise LFAError(
+                "RangeError", f"value = {t!r}: at most {MAX_WAIT:g} s of instrument time ahead", "value"
+            )
+        self._waits.append((peer, rid, float(t), self.session, v))
+        return None
+
+    def due_waits(self):
+        """``(peer, id, version, value, error)`` of the waits over: their time reached, or their
+        session ended (an error then)."""
+        out, keep = [], []
+        for w in self._waits:
+            peer, rid, t, session, v = w
+            if session != self.session:
+                out.append(
+                    (peer, rid, v, None, LFAError("IsBusy", "the session changed while waiting", "value"))
+                )
+            elif self.engine.time >= t:
+                out.append((peer, rid, v, {"t": self.engine.time}, None))
+            else:
+                keep.append(w)
+        self._waits = keep
         return out
 
     def read(self, name: str):
@@ -360,7 +431,7 @@ class Device:
         if op == "identify":
             return self.identify()
         if op == "describe":
-            return self.describe()
+            return self.describe(req.v)
         if op == "status":
             return self.status()
         if op == "ping":
@@ -443,8 +514,8 @@ class Device:
             raise LFAError("NoSuchCommand", f"no command {command!r}: one of {', '.join(COMMANDS)}", "name")
         if self.state not in COMMANDS[command].states:
             raise LFAError("IsBusy", f"{command} is not allowed while {self.state}", "name")
-        getattr(self, "_do_" + command.replace(".", "_"))(args)
-        return {"state": self.state}
+        extra = getattr(self, "_do_" + command.replace(".", "_"))(args)
+        return {**(extra or {}), "state": self.state}
 
     def _arg(self, command: str, args: dict, name: str, default=None):
         """An argument of a command, checked against its quantity (WrongType or RangeError)."""
@@ -482,18 +553,34 @@ class Device:
         self.engine.home_stage()
 
     def _do_tare(self, args):
-        if not self._free:
+        if len(self._free) < TARE_BLOCKS:
+            # a whole second with the tip free: just after a retract the springs and the heads'
+            # filters still settle, and a shorter mean would take that in as the zero
+            wait = (TARE_BLOCKS - len(self._free)) * self.block_seconds
             raise LFAError(
-                "IsBusy",
-                f"tare needs a block with the tip out of contact throughout: wait {self.block_seconds:g} s",
-                "name",
-            )
+                "IsBusy", f"tare needs {TARE_BLOCKS * self.block_seconds:g} s with the tip out of contact: "
+                f"wait {wait:.3g} s", "name",
+            )  # fmt: skip
         lateral, normal = np.mean(np.array(self._free), axis=0)
         try:
             self.engine.tare(float(lateral), float(normal))
         except LfaSimError as exc:
             raise LFAError("HardwareError", str(exc), "name") from None
         self._free.clear()  # the blocks to come show the new zero
+
+    def _do_record(self, args):
+        name = self._arg("record", args, "name")
+        if not RECORD_NAME.fullmatch(name):
+            raise LFAError("WrongType", f"name {name[:64]!r}: letters, digits, '_' or '-', no path", "name")
+        return self._recorder("start", name)
+
+    def _do_stop_recording(self, args):
+        return self._recorder("stop", None)
+
+    def _recorder(self, action, name):
+        if self.recorder_control is None:
+            raise LFAError("HardwareError", "this instrument has no data folder to record into", "name")
+        return self.recorder_control(action, name)
 
     def _do_sim_reference_sample(self, args):
         self.engine.use_reference_sample(self._arg("sim.reference_sample", args, "on", True))

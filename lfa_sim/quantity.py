@@ -136,7 +136,20 @@ class Quantity:
             out["limits_open"] = [self.low_open, self.high_open]
         if self.kind == "enum":
             out["choices"] = list(self.choices)
+        if self.kind == "float":
+            out["precision"] = self.precision()
         return out
+
+    def precision(self) -> int:
+        """Decimal places a display shows (Bluesky's ``precision``): two significant digits of
+        the smallest value allowed, or four of the largest, or six."""
+        import math
+
+        if self.low is not None and self.low > 0:
+            return max(0, 1 - math.floor(math.log10(self.low)))
+        if self.high is not None and self.high > 0:
+            return max(0, 4 - math.floor(math.log10(self.high)))
+        return 6
 
 
 def quantity(

@@ -52,6 +52,7 @@ FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its 
 FETCH_ALL = 32 << 20  # ... and all peers together
 PEERS = 4096  # peers whose budgets are kept (the least recently heard from is forgotten)
 KEY_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_WAITING = object()  # a wait_until answered later
 #: the reply to a peer over its budget (the driver waits a little and asks again)
 RATE_LIMITED = LFAError(
     "IsBusy", "too many requests: this client is over its share of the instrument", "rate"
@@ -126,6 +127,8 @@ class ServeOptions:
     client_keys: str | None = None  # CurveZMQ: the folder of admitted public keys
     record: str | None = None  # an HDF5 file to record every block into
     overwrite: bool = False  # replace an existing recording file
+    secop: str | None = None  # HOST:PORT of a SECoP node beside lfa-zmq (loopback only)
+    data_dir: str = "."  # where do record writes NAME.h5
     scene_dirs: tuple = ()  # folders of scenes sim.load_scene may name
     verbose: bool = False  # log requests and state changes on stderr
     log: object = field(default=None, compare=False)  # where lines go (default: stderr)
@@ -156,6 +159,8 @@ class Server:
         _tcp(o.bind, "--bind")
         self.data_bind = o.data_bind or data_endpoint_for(o.bind)
         _tcp(self.data_bind, "--data-bind")
+        if not os.path.isdir(o.data_dir):
+            raise ParameterError("--data-dir", o.data_dir, "an existing folder")
         if o.record and os.path.exists(o.record) and not o.overwrite:
             raise ParameterError("--record", o.record, "a file that does not exist yet (or --overwrite)")
         curve = bool(o.server_key or o.client_keys)
@@ -176,6 +181,13 @@ class Server:
         )  # fmt: skip
         self.loaded_seconds = time.monotonic() - tick
         self.device.time_scale = o.speed
+        self.device.recorder_control = self._record_control
+        self._snapshot = self.device.snapshot()
+        self.secop = None
+        if o.secop:
+            from .secop_server import SecopShell
+
+            self.secop = SecopShell(self.device, o.secop, self._log)
         self.ctx = zmq.Context()
         self.auth = None
         self.router = self.ctx.socket(zmq.ROUTER)
@@ -276,6 +288,65 @@ class Server:
         )  # fmt: skip
         dev.recording = {"file": path, "entry": "entry", "error": ""}
 
+    def _record_control(self, action: str, name: str | None) -> dict:
+        """``do record`` and ``do stop_recording`` (1.1): a file NAME.h5 in the data folder."""
+        dev = self.device
+        if action == "stop":
+            if not self.recorder:
+                raise LFAError("IsBusy", "not recording", "name")
+            rec = self.recorder
+            t_start, samples = rec.t_start, int(rec.written + rec.n_pending)
+            rec.close()
+            out = {
+                "file": os.path.basename(rec.path), "path": os.path.abspath(rec.path),
+                "entries": list(rec.entries), "error": rec.error or "",
+                # the last entry's first sample (instrument time, s) and its samples, for a client
+                # that points others at the file (a Bluesky StreamResource)
+                "t_start": t_start, "samples": samples,
+            }  # fmt: skip
+            self.recorder = None
+            dev.recording = None
+            return out
+        if self.recorder and not self.recorder.error:
+            raise LFAError("IsBusy", f"already recording to {os.path.basename(self.recorder.path)}", "name")
+        path = os.path.join(self.o.data_dir, name + ".h5")
+        if os.path.exists(path):
+            raise LFAError("RangeError", f"{name}.h5 exists in the data folder: choose another name", "name")
+        try:
+            self._start_recording(path)
+        except OSError as exc:
+            raise LFAError(
+                "HardwareError", f"cannot record into the data folder: {exc.strerror or exc}", "name"
+            ) from None
+        self._log(f"lfa-sim: recording to {path}")
+        return {"file": name + ".h5", "path": os.path.abspath(path), "entry": dev.recording["entry"]}
+
+    def _publish_events(self):
+        """What changed since the last look, as 1.1 events on the data socket (topic ``event``)."""
+        dev = self.device
+        snap = dev.snapshot()
+        if snap == self._snapshot:
+            return
+        wall = time.time()
+        for name, value in snap.items():
+            if value != self._snapshot.get(name):
+                frame = P.encode_event(dev.session, name, value, dev.engine.time, wall)
+                try:
+                    self.pub.send_multipart([P.TOPIC_EVENT, frame], zmq.NOBLOCK)
+                except zmq.Again:
+                    pass
+        self._snapshot = snap
+
+    def _reply_due_waits(self):
+        for peer, rid, v, value, error in self.device.due_waits():
+            self._reply(peer, P.encode_reply(rid, value, error=error, v=v, **self._stamps(v)))
+
+    def _stamps(self, v: str) -> dict:
+        """1.1 replies carry the instrument time and the wall time."""
+        if v == "lfa-zmq/1.0":
+            return {}
+        return {"t": self.device.engine.time, "wall": time.time()}
+
     def _encode_block(self, blk: dict) -> bytes:
         """What the device's ring keeps of a block: its frame as published."""
         return P.encode_block(
@@ -319,7 +390,8 @@ class Server:
             # over its own share, or (all observers being over theirs) among those using much
             if p.tokens < 0.0 or (self.observers.tokens < 0.0 and p.tokens < 0.5 * PEER_BURST):
                 rid = P._leading_id(frames[1].bytes) if len(frames) == 2 else None
-                self._reply(ident, P.encode_reply(rid, error=RATE_LIMITED))
+                v = P.leading_version(frames[1].bytes) if len(frames) == 2 else P.VERSION
+                self._reply(ident, P.encode_reply(rid, error=RATE_LIMITED, v=v))
                 return
         tick = time.perf_counter()
         try:
@@ -338,27 +410,45 @@ class Server:
         try:
             req = P.decode_request(frame)
         except LFAError as exc:
-            self._reply(ident, P.encode_reply(getattr(exc, "request_id", None), error=exc))
+            v = getattr(exc, "version", P.VERSION)
+            self._reply(ident, P.encode_reply(getattr(exc, "request_id", None), error=exc, v=v))
             return
         if self.o.verbose:
             self._log(f"lfa-sim: {ident.hex()[:8]} {req.op} {req.name or ''}".rstrip())
         if req.op == "fetch":
             self._fetch(ident, req, p, now, frame)
             return
+        stamps = self._stamps(req.v)
         try:
-            value = self.device.handle(req, now, peer=ident, digest=_digest(frame))
-            if req.client is not None and req.client == self.device.lease_token:
-                p.token = req.client  # it controls: no budget limits
-            if req.op == "lease" and isinstance(value, dict) and "token" in value:
-                p.token = value["token"]
-            if req.op == "identify":
-                value = dict(value, data_endpoint=self.data_bind)
-            out = P.encode_reply(req.id, value)
+            value = self._value(ident, req, p, now, frame)
+            if value is _WAITING:
+                return  # answered when instrument time gets there
+            out = P.encode_reply(req.id, value, v=req.v, **stamps)
         except LFAError as exc:
-            out = P.encode_reply(req.id, error=exc)
+            out = P.encode_reply(req.id, error=exc, v=req.v, **stamps)
         except Exception as exc:  # noqa: BLE001 - the server never dies of a request
-            out = P.encode_reply(req.id, error=LFAError("HardwareError", f"{type(exc).__name__}: {exc}"))
+            err = LFAError("HardwareError", f"{type(exc).__name__}: {exc}")
+            out = P.encode_reply(req.id, error=err, v=req.v, **stamps)
         self._reply(ident, out)
+        if req.op in ("change", "do", "lease"):
+            self._publish_events()
+
+    def _value(self, ident, req, p: Peer, now, frame):
+        """The value of a reply (raises LFAError for an error reply)."""
+        if req.op == "wait_until":
+            value = self.device.wait_until(ident, req.id, req.value, req.v)
+            return _WAITING if value is None else value
+        value = self.device.handle(req, now, peer=ident, digest=_digest(frame))
+        if req.client is not None and req.client == self.device.lease_token:
+            p.token = req.client  # it controls: no budget limits
+        if req.op == "lease" and isinstance(value, dict) and "token" in value:
+            p.token = value["token"]
+        if req.op == "identify":
+            value = dict(value, data_endpoint=self.data_bind)
+            if req.v == "lfa-zmq/1.0":
+                value = {k: v for k, v in value.items() if k != "versions"}
+                value["protocol"] = req.v
+        return value
 
     def _fetch(self, ident, req, p: Peer, now, frame):
         """``fetch`` spliced from the ring's frames; refused while this peer (or all peers) has too
@@ -375,9 +465,9 @@ class Server:
             return
         try:
             frames = self.device.handle(req, now, peer=ident, digest=_digest(frame))
-            out = P.encode_blocks_reply(req.id, frames)
+            out = P.encode_blocks_reply(req.id, frames, v=req.v)
         except LFAError as exc:
-            self._reply(ident, P.encode_reply(req.id, error=exc))
+            self._reply(ident, P.encode_reply(req.id, error=exc, v=req.v))
             return
         tracker = self._reply(ident, out, track=True)
         if tracker is not None and not tracker.done:
@@ -409,6 +499,10 @@ class Server:
                 dev.recording = dict(dev.recording, entry=self.recorder.entries[-1])
         if dev.session != session:  # the block's engine failed and a new session began
             frame = self._encode_block(blk)
+        if self.secop:
+            self.secop.after_block(blk, time.time())
+        self._reply_due_waits()
+        self._publish_events()
         try:
             self.pub.send_multipart([P.TOPIC_DATA, frame], zmq.NOBLOCK, copy=False)
         except zmq.Again:
@@ -423,6 +517,7 @@ class Server:
         dev = self.device
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
+        secop_registered: set = set()
         scale = None
         next_due = time.monotonic()
         behind_logged = -1e9
@@ -435,9 +530,12 @@ class Server:
                 block_wall = dev.block_seconds / scale if scale != float("inf") else 0.0
                 next_due = now
             wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
-            if poller.poll(int(wait * 1000) if block_wall else 0):
+            secop_registered = self._register_secop(poller, secop_registered)
+            ready = dict(poller.poll(int(wait * 1000) if block_wall else 0))
+            if self.router in ready:
                 self._serve_requests(min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
+            self._serve_secop(ready, now)
             dev.check_lease(now)
             if now >= next_due:
                 self._produce()
@@ -459,7 +557,29 @@ class Server:
                 keys_checked = now
         self.close()
 
+    def _serve_secop(self, ready: dict, now: float):
+        if self.secop:
+            if ready:
+                self.secop.serve(ready, now, time.time())
+            self.secop.tick(now)
+
+    def _register_secop(self, poller, registered: set) -> set:
+        """The SECoP shell's sockets in the poller: new connections in, closed ones out."""
+        if not self.secop:
+            return registered
+        now = set(self.secop.sockets())
+        for s in registered - now:
+            try:
+                poller.unregister(s)
+            except KeyError:
+                pass
+        for s in now - registered:
+            poller.register(s, zmq.POLLIN)
+        return now
+
     def close(self):
+        if self.secop:
+            self.secop.close()
         if self.recorder:
             self.recorder.close()
             if self.recorder.error:
@@ -524,7 +644,9 @@ def serve(options: ServeOptions | None = None, **kw):
     )
     srv._log(
         f"lfa-sim serving {o.scene} on {srv.bind} (data on {srv.data_bind}), speed "
-        f"{'max' if o.speed == float('inf') else f'{o.speed:g}x'}{rec}; Ctrl-C stops"
+        f"{'max' if o.speed == float('inf') else f'{o.speed:g}x'}{rec}"
+        + (f", SECoP on {srv.secop.address}" if srv.secop else "")
+        + "; Ctrl-C stops"
     )
     srv.run()
     if o.record:

@@ -52,9 +52,21 @@ def main(argv=None) -> int:
                    help="s recorded per point, at least 120 um / v_s (default 10)")  # fmt: skip
     p.add_argument("--k-l", type=float, default=137.0, help="k_l of the model's boundary (N/m)")
     p.add_argument("--R", type=float, default=4e-6, help="R of the model's boundary (m)")
+    p.add_argument(
+        "--offline", metavar="SCENE", default=None,
+        help="no instrument: run every point as an independent simulated run of SCENE through "
+        "`lfa-sim sweep` (dask workers; --workers), --settle + --seconds of instrument time each",
+    )  # fmt: skip
+    p.add_argument("--workers", type=int, default=None, help="--offline: dask workers (default: the cores)")
     a = p.parse_args(argv)
     stem = a.out or "dynamic_map"
     forces = sorted(a.forces)
+    if a.offline:
+        try:
+            grid, info = offline(a, forces)
+        except RuntimeError as exc:
+            return fail(str(exc))
+        return draw(a, stem, grid, info)
     grid = []
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
@@ -84,6 +96,48 @@ def main(argv=None) -> int:
             bar.close()
     except LFAError as exc:
         return fail(str(exc))
+    return draw(a, stem, grid, info)
+
+
+def offline(a, forces):
+    """The map from ``lfa-sim sweep`` (one simulated instrument run per point, on dask workers),
+    read back from its netCDF-4 file with h5py: the same grid as on the instrument."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    import h5py
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "sweep.nc")
+        speeds = "operating.drive_speed=" + ",".join(map(repr, a.speeds))
+        loads = "operating.normal_force=" + ",".join(map(repr, forces))
+        seconds = repr(a.settle + a.seconds)
+        cmd = [sys.executable, "-m", "lfa_sim.cli", "sweep", a.offline, "--grid", speeds, "--grid", loads]
+        cmd += ["--duration", seconds, "--measure", "regime,period_s", "--out", out, "--json"]
+        if a.workers:
+            cmd += ["--workers", str(a.workers)]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(
+                r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "lfa-sim sweep failed"
+            )
+        with h5py.File(out, "r") as f:
+            regimes = f["regime"].asstr()[()]
+            periods = f["period_s"][()]
+        info = {"offline": a.offline, "sweep": json.loads(r.stdout)}
+    grid = []
+    for i, vs in enumerate(a.speeds):
+        for j, fn in enumerate(forces):
+            reg = str(regimes[i, j])
+            per = float(periods[i, j]) if np.isfinite(periods[i, j]) else 0.0
+            grid.append((vs, fn, reg == "stick-slip", per, reg != "stick-slip" and reg != "steady"))
+    return grid, info
+
+
+def draw(a, stem, grid, info):
+    """The map's file, picture and summary line."""
     vs, fn, slip, period, unknown = (np.array([g[i] for g in grid]) for i in range(5))
     params = dict(model.TABLE1, k_l=a.k_l, R=a.R)
     fb = [model.boundary(params, v) for v in vs]

@@ -11,7 +11,8 @@ from lfa_sim.device import COMMANDS, RETRY_MEMORY, RETRY_PEERS, RING_BLOCKS, STA
 # what may follow what, block to block (a command, an interlock or the engine's own progress)
 LEGAL = {
     "idle": {"idle", "approaching", "fault", "retracting"},
-    "approaching": {"approaching", "in_contact", "retracting", "fault"},
+    # a retract before the tip has moved is over at once
+    "approaching": {"approaching", "in_contact", "retracting", "fault", "idle"},
     "in_contact": {"in_contact", "sliding", "manual", "retracting", "fault"},
     "sliding": {"sliding", "in_contact", "retracting", "fault", "manual"},
     "manual": {"manual", "in_contact", "retracting", "fault", "sliding"},

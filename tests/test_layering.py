@@ -42,6 +42,7 @@ FORBIDDEN = {
         "lfa_sim.schema",
     },
     "lfa_sim/device.py": {"zmq", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
+    "lfa_sim/secop.py": {"zmq", "socket", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "lfa_sim/engine": {
         "zmq",
         "h5py",
@@ -57,6 +58,7 @@ FORBIDDEN = {
     "lfa_sim/schema.py": {"zmq", "h5py", "numba", "matplotlib", "lfa_sim.engine", "lfa_sim.device"},
     "lfa_sim/scenes": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
     "drivers": {"lfa_sim", "scipy", "numba", "h5py", "matplotlib"},
+    "drivers/lfa_driver": {"lfa_sim", "scipy", "numba", "h5py", "matplotlib", "bluesky", "ophyd_async"},
     "protocols": {"lfa_sim", "zmq", "scipy", "numba", "h5py", "matplotlib"},
     "scripts": {"lfa_sim"},
 }

@@ -29,6 +29,7 @@ reset, a restart), :class:`InstrumentFault` (an interlock tripped) and
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import re
 import threading
@@ -91,11 +92,18 @@ class LFA:
         retries: int = 3,
         server_public_key: str | None = None,
         client_key: str | None = None,
+        protocol: str = P.VERSION,
     ):
         """``timeout``: the deadline of every call (s); ``retries``: how often a request is sent
         again within it.  ``server_public_key`` (the server's public ``NAME.key`` file) and
         ``client_key`` (this client's ``NAME.key_secret``) switch on CurveZMQ, which a server on
-        a non-loopback address requires (``lfa-sim keys`` makes the files)."""
+        a non-loopback address requires (``lfa-sim keys`` makes the files).  ``protocol``: the
+        version spoken, ``lfa-zmq/1.1`` (default) or ``lfa-zmq/1.0`` (an older instrument; then
+        no time stamps, events or wait_until)."""
+        if protocol not in P.VERSIONS:
+            raise LFAError("WrongType", f"protocol {protocol!r}: one of {', '.join(P.VERSIONS)}", "protocol")
+        self.protocol = protocol
+        self.stamps: tuple = (None, None)  # (instrument time, wall time) of the last 1.1 reply
         if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
             raise LFAError(
                 "WrongType",
@@ -156,8 +164,9 @@ class LFA:
             "is `lfa-sim serve` running there?"
         )
 
-    def request(self, op: str, name=None, value=None, args=None, sock=None, token=None):
-        """One request, answered or raised within ``timeout``; resent with the same id meanwhile."""
+    def request(self, op: str, name=None, value=None, args=None, sock=None, token=None, timeout=None):
+        """One request, answered or raised within ``timeout`` (default the driver's); resent with
+        the same id meanwhile."""
         if self._lease_lost and sock is None and self._token is not None:
             why, self._lease_lost = self._lease_lost, None
             self._token = None
@@ -165,12 +174,13 @@ class LFA:
         rid = next(self._ids)
         client = token if token is not None else self._token
         frame = P.encode_request(
-            P.Request(id=rid, op=op, name=name, value=value, args=args or {}, client=client)
+            P.Request(id=rid, op=op, name=name, value=value, args=args or {}, client=client, v=self.protocol)
         )
         own = sock is None
         sock = sock or self._sock
-        deadline = time.monotonic() + self.timeout
-        interval = self.timeout / (self.retries + 1)
+        limit = self.timeout if timeout is None else float(timeout)
+        deadline = time.monotonic() + limit
+        interval = limit / (self.retries + 1)
         with self._lock if own else _nolock():
             while True:
                 left = deadline - time.monotonic()
@@ -191,20 +201,25 @@ class LFA:
                     if msg["id"] != rid:
                         continue  # a late answer to an earlier request
                     if not msg["ok"]:
-                        err = P.error_from_reply(msg)
-                        if err.error_class == "IsBusy" and err.field == "rate":
-                            # over its share of the server: ask again shortly, within the deadline
-                            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
+                        if self._retry_or_raise(P.error_from_reply(msg), own, client, deadline):
                             break
-                        ours = own and client is not None and client == self._token
-                        if err.error_class == "NotControlling" and ours:
-                            # our own token refused: the lease lapsed (before the heartbeat said so)
-                            self._token = None
-                            self._lease_lost = None
-                            raise LeaseLost(f"the control lease was lost: {err.text}")
-                        raise err
+                    if own and "t" in msg:
+                        self.stamps = (msg["t"], msg.get("wall"))
                     return msg.get("value")
         raise self._no_server(op)
+
+    def _retry_or_raise(self, err: LFAError, own: bool, client, deadline: float) -> bool:
+        """An error reply: True to ask again (over its share of the server: shortly, within the
+        deadline); otherwise raised, our own refused token as :class:`LeaseLost`."""
+        if err.error_class == "IsBusy" and err.field == "rate":
+            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
+            return True
+        if err.error_class == "NotControlling" and own and client is not None and client == self._token:
+            # our own token refused: the lease lapsed (before the heartbeat said so)
+            self._token = None
+            self._lease_lost = None
+            raise LeaseLost(f"the control lease was lost: {err.text}")
+        raise err
 
     def close(self):
         self._stop_heartbeat.set()
@@ -330,6 +345,55 @@ class LFA:
         self.do("retract")
         return self.wait_for("idle", timeout)
 
+    def read_timed(self, name: str) -> tuple:
+        """``(value, instrument time, wall time)`` of a parameter (1.1: every reply carries both)."""
+        self._need_1_1("read_timed")
+        value = self.read(name)
+        return (value, *self.stamps)
+
+    def wait_until(self, t: float, timeout: float | None = None) -> float:
+        """Block until instrument time reaches ``t`` (s); returns the instrument time then.
+        ``timeout`` (wall s) defaults to the driver's plus the instrument time to go at real time."""
+        self._need_1_1("wait_until")
+        if timeout is None:
+            now = float(self.status()["time"])
+            timeout = self.timeout + max(0.0, float(t) - now) * 1.5
+        return float(self.request("wait_until", value=float(t), timeout=timeout)["t"])
+
+    def record(self, name: str) -> dict:
+        """Record every block into the server's data folder as ``NAME.h5``: ``{"file", "entry"}``."""
+        return self.do("record", name=name)
+
+    def stop_recording(self) -> dict:
+        return self.do("stop_recording")
+
+    def events(self, timeout: float | None = None):
+        """1.1 events as they are published: ``{"name", "value", "t", "wall", "session"}`` for
+        every change of the state, the fault, a writable parameter, control or recording.  Each
+        must come within ``timeout`` (s; default: none), or :class:`LFAError` ``Timeout`` is raised."""
+        self._need_1_1("events")
+        info = self.identify()
+        sub = self._secure(self._ctx.socket(zmq.SUB))
+        sub.setsockopt(zmq.LINGER, 0)
+        if info["data_endpoint"].startswith("tcp://["):
+            sub.setsockopt(zmq.IPV6, 1)
+        sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_EVENT)
+        sub.connect(info["data_endpoint"])
+        try:
+            while True:
+                if not sub.poll(None if timeout is None else int(timeout * 1000)):
+                    raise LFAError("Timeout", f"no event within {timeout:g} s")
+                _topic, frame = sub.recv_multipart()
+                yield P.decode_event(frame)
+        finally:
+            sub.close(linger=0)
+
+    def _need_1_1(self, what: str):
+        if self.protocol == "lfa-zmq/1.0":
+            raise LFAError(
+                "NoSuchCommand", f"{what} is new in lfa-zmq/1.1; this driver speaks 1.0", "protocol"
+            )
+
     def tare(self, timeout: float = 5.0):
         """Zero the force channels with the tip out of contact (state ``idle``): the heads' drift
         since the last tare is taken out, as before any measurement on a real instrument.  Waits
@@ -396,8 +460,10 @@ class LFA:
         finally:
             sub.close(linger=0)
 
-    def acquire(self, seconds: float, allow_state_change: bool = False) -> dict:
-        """Exactly ``round(seconds * rate)`` consecutive samples, every channel plus "time".
+    def acquire(self, seconds: float, allow_state_change: bool = False, start: float | None = None) -> dict:
+        """Exactly ``round(seconds * rate)`` consecutive samples, every channel plus "time";
+        ``start``: from the first sample at or after that instrument time (s), which may lie in
+        the past (fetched from the ring, which holds the last 60 s) or ahead (waited for).
 
         Blocks the live stream dropped are fetched from the instrument's ring; if they are gone,
         :class:`LFAError` is raised: never partial data.  The acquisition raises
@@ -410,42 +476,66 @@ class LFA:
         need = int(round(seconds * rate)) if isinstance(seconds, (int, float)) else 0
         if need < 1:
             raise LFAError("RangeError", f"seconds = {seconds!r}: at least one sample", "seconds")
+        if start is not None and not (isinstance(start, (int, float)) and math.isfinite(start)):
+            raise LFAError("WrongType", f"start = {start!r}: an instrument time in s", "start")
         controlling = self._token is not None
-        parts = []
-        have = 0
-        next_seq = None
-        state0 = None
+        parts: list = []
+        state0 = [None]
+        offset = 0
         for blk, _gap in self.stream(session=info["session"]):
             if controlling and (self._lease_lost or self._token is None):
                 raise LeaseLost(self._lease_lost or "the control lease was released during the acquisition")
-            if next_seq is None:
-                next_seq = blk["seq"]
-            if blk["seq"] < next_seq:
-                continue
-            got = [blk]
-            if blk["seq"] > next_seq:  # fetch what the live stream dropped
-                missed = self.request("fetch", args={"from_seq": next_seq, "to_seq": blk["seq"] - 1})
-                got = missed + got
-            for b in got:
-                state = b.get("state")
-                state0 = state if state0 is None else state0
-                if state == "fault":
-                    raise InstrumentFault(f"a fault latched during the acquisition: {self.read('fault')}")
-                if state is not None and state != state0 and not allow_state_change:
-                    raise StateChanged(f"the instrument went from {state0} to {state} during the acquisition")
+            got = self._next_blocks(parts, blk, start, rate)
+            if got is None:
+                continue  # before the start, or already had
+            self._check_states(got, state0, allow_state_change)
             parts.extend(got)
-            have += sum(b["channels"]["normal_force"].size for b in got)
-            next_seq = blk["seq"] + 1
-            if have >= need:
+            if start is not None:
+                offset = max(0, int(math.ceil((start - parts[0]["t0"]) * rate - 1e-6)))
+            if sum(b["channels"]["normal_force"].size for b in parts) - offset >= need:
                 break
         seqs = [b["seq"] for b in parts]
         if seqs != list(range(seqs[0], seqs[0] + len(seqs))):
             raise LFAError("HardwareError", "data blocks are not contiguous")
-        out = {k: np.concatenate([b["channels"][k] for b in parts])[:need] for k in parts[0]["channels"]}
-        t0 = parts[0]["t0"]
-        out["time"] = t0 + np.arange(need) / rate
+        out = {
+            k: np.concatenate([b["channels"][k] for b in parts])[offset : offset + need]
+            for k in parts[0]["channels"]
+        }
+        out["time"] = parts[0]["t0"] + (offset + np.arange(need)) / rate
         out["_seq"] = np.array(seqs)
         return out
+
+    def _next_blocks(self, parts: list, blk: dict, start, rate: float):
+        """The blocks to add for a block just received: those the live stream dropped before it
+        (or, for the first, those back to ``start``), fetched, and it; None to skip it."""
+        if not parts:
+            first = blk["seq"]
+            if start is not None:
+                n = blk["channels"]["normal_force"].size
+                ahead = int(math.floor((start - blk["t0"]) * rate / n + 1e-9))
+                if ahead > 0:
+                    return None  # the start is still to come
+                first = max(0, blk["seq"] + ahead)
+            return self._fetch(first, blk["seq"] - 1) + [blk]
+        expected = parts[-1]["seq"] + 1
+        if blk["seq"] < expected:
+            return None
+        return self._fetch(expected, blk["seq"] - 1) + [blk]
+
+    def _fetch(self, a: int, b: int) -> list:
+        out = []
+        for lo in range(a, b + 1, 100):
+            out += self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + 99, b)})
+        return out
+
+    def _check_states(self, blocks: list, state0: list, allow_state_change: bool):
+        for b in blocks:
+            state = b.get("state")
+            state0[0] = state if state0[0] is None else state0[0]
+            if state == "fault":
+                raise InstrumentFault(f"a fault latched during the acquisition: {self.read('fault')}")
+            if state is not None and state != state0[0] and not allow_state_change:
+                raise StateChanged(f"the instrument went from {state0[0]} to {state} during the acquisition")
 
 
 class _nolock:

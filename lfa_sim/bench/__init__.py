@@ -3,12 +3,16 @@
 * :mod:`.workprecision`: speed against error, lfa-sim's tiers against scipy's ``solve_ivp``;
 * :mod:`.realtime`: the instrument against the wall clock, and its memory over a long run;
 * :mod:`.interface`: the served instrument under load (round trips, subscribers, CPU);
-* :mod:`.abuse`: the served instrument under attack (memory, a bystander's round trips and blocks).
+* :mod:`.abuse`: the served instrument under attack (memory, a bystander's round trips and blocks);
+* :mod:`.idle`: what an idle served instrument costs (CPU, and how far its clock runs);
+* :mod:`.sweep`: a sweep's points per second on 1 and 2 local dask workers.
 """
 
 from .abuse import abuse
+from .idle import idle
 from .interface import interface
-from .realtime import realtime
+from .realtime import against_lsoda, realtime
+from .sweep import sweep_bench
 from .workprecision import plot, run
 
-__all__ = ["run", "plot", "realtime", "interface", "abuse"]
+__all__ = ["run", "plot", "realtime", "against_lsoda", "interface", "abuse", "idle", "sweep_bench"]

@@ -51,4 +51,46 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
     }
 
 
-__all__ = ["realtime"]
+def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) -> dict:
+    """The whole instrument against a user's scipy script, side by side in one run: ``seconds``
+    of the scene through the tick loop (noise, loop, DAQ at its rate), and scipy's LSODA (rtol
+    1e-6, a numpy right-hand side, as the work-precision bench's baseline) on the bare Eq. (26)
+    of the same contact and operating point over the same time, from steady sliding perturbed by
+    1%.  Medians of ``repeats``; the ratio holds across hosts where absolute speeds do not."""
+    from .. import scenes
+    from ..trajectory import initial_state, state_scales
+    from .workprecision import scipy_time, user_rhs_factory
+
+    sc = scenes.load(scene_name)
+    inst = []
+    ticks = 0
+    for _ in range(repeats):
+        eng = sc.engine()
+        eng.warm_up()
+        t = time.perf_counter()
+        for _block in eng.run(seconds):
+            pass
+        inst.append(time.perf_counter() - t)
+        ticks = eng.samples
+    p, fn, vs = sc.contact, sc.normal_force, sc.drive_speed
+    f, _jac = user_rhs_factory(p, fn, vs)
+    y0 = initial_state(p, fn, vs, start="steady")
+    scl = state_scales(p, fn, vs)
+    atol = np.array([scl["x1"], scl["v"], scl["z"]]) * 1e-6
+    t_out = np.arange(int(round(seconds * 1e4)) + 1) / 1e4
+    lsoda = []
+    for _ in range(repeats):
+        sec, sol = scipy_time(f, y0[:3], seconds, t_out, "LSODA", 1e-6, atol)
+        lsoda.append(sec)
+    progress(f"  instrument {np.median(inst):.3f} s, LSODA on Eq. (26) {np.median(lsoda):.3f} s")
+    return {
+        "seconds": seconds,
+        "instrument_s": float(np.median(inst)),
+        "lsoda_s": float(np.median(lsoda)),
+        "ratio": float(np.median(lsoda) / np.median(inst)),
+        "ns_per_tick": float(np.median(inst) / max(ticks, 1) * 1e9),
+        "lsoda_status": int(sol.status),
+    }
+
+
+__all__ = ["realtime", "against_lsoda"]

@@ -15,10 +15,10 @@ import sys
 
 from .. import __version__
 from ..errors import LfaSimError
-from . import bench, device, instrument, physics, trajectory
+from . import bench, device, instrument, physics, sweep, trajectory
 from .common import EXIT_USAGE, Parser
 
-FAMILIES = (physics, instrument, device, trajectory, bench)
+FAMILIES = (physics, instrument, device, trajectory, sweep, bench)
 
 
 def build_parser() -> Parser:

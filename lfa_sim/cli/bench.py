@@ -14,6 +14,7 @@ def cmd_bench_realtime(args) -> int:
     duration = positive("--duration", args.duration, "s")
     log = log_for(args)
     res = bench.realtime(args.scene, duration, min(60.0, duration), progress=log)
+    res["against_lsoda"] = lsoda = bench.against_lsoda(args.scene, progress=log)
     lines = [
         f"scene {res['scene']}: {res['simulated_seconds']:.0f} s simulated (noise and the finite loop on)",
         f"  real-time factor: median {res['realtime_factor_median']:.0f}x "
@@ -21,6 +22,9 @@ def cmd_bench_realtime(args) -> int:
         f"  Python memory held: {res['python_memory_first_chunk_bytes'] / 1e6:.2f} MB after the first chunk, "
         f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
         f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
+        f"  {lsoda['seconds']:g} s of the whole instrument: {lsoda['instrument_s']:.3f} s "
+        f"({lsoda['ns_per_tick']:.0f} ns per tick); scipy LSODA (rtol 1e-6, numpy rhs) on the bare Eq. (26): "
+        f"{lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster",
     ]
     emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
@@ -113,6 +117,43 @@ def cmd_bench_abuse(args) -> int:
     return 0
 
 
+def cmd_bench_idle(args) -> int:
+    from .. import bench
+
+    env = environment()
+    seconds = positive("--seconds", args.seconds, "s", high=600)
+    res = bench.idle(seconds, progress=log_for(args))
+    lines = [f"an idle server (fig6, nobody connected), {res['seconds']:g} s of wall time at each pace:"]
+    for speed, v in res["paces"].items():
+        lines.append(
+            f"  --speed {speed:<8} CPU {100 * v['cpu_fraction_of_a_core']:.1f}% of a core, instrument time "
+            f"{v['instrument_seconds_per_wall_second']:.2f} s per s"
+        )
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
+def cmd_bench_sweep(args) -> int:
+    from .. import bench
+
+    env = environment()
+    n = int(positive("--points", args.points, "", high=10_000, low=2))
+    duration = positive("--duration", args.duration, "s", high=600, low=0.01)
+    res = bench.sweep_bench(n, duration, progress=log_for(args))
+    head = (
+        f"{'workers':>8} {'points/s':>9} {'wall s':>8} {'compute/point s':>16} {'overhead/task s':>16} same"
+    )
+    lines = [f"a {n}-point sweep of fig6, {duration:g} s each, on a LocalCluster:", head]
+    for w, r in res["workers"].items():
+        lines.append(
+            f"{w:>8} {r['points_per_s']:>9.2f} {r['wall_s']:>8.2f} {r['compute_per_point_s']:>16.4f} "
+            f"{r['overhead_per_task_s']:>16.4f} {'yes' if r['same_numbers_as_1_worker'] else 'NO'}"
+        )
+    lines.append(f"scaling efficiency on 2 workers: {100 * res['scaling_efficiency']:.0f}%")
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
 def register(sub) -> None:
     """The benchmarks' parsers."""
     bp = sub.add_parser(
@@ -151,6 +192,26 @@ def register(sub) -> None:
     bi.add_argument("--seconds", default="600", metavar="S", help="streaming time (default 600)")
     add_json(bi)
     bi.set_defaults(func=cmd_bench_interface)
+    bs = bsub.add_parser(
+        "sweep",
+        help="a sweep's points per second on 1 and 2 local dask workers, and its scaling",
+        description="Run the same sweep of fig6 (drive speed on a log grid) on a LocalCluster of 1 and 2 "
+        "workers (each warmed first); print points per second, the scaling efficiency and the per-task "
+        "overhead against a point's compute time. Needs the 'sweep' extra.",
+    )
+    bs.add_argument("--points", default="32", help="points in the sweep (default 32)")
+    bs.add_argument("--duration", default="20", metavar="S", help="instrument time per point (default 20)")
+    add_json(bs)
+    bs.set_defaults(func=cmd_bench_sweep)
+    bd = bsub.add_parser(
+        "idle",
+        help="what an idle served instrument costs: CPU and instrument time, at --speed max and realtime",
+        description="Serve fig6 with nobody connected, at --speed max and at realtime, and measure the "
+        "server's CPU use and how far instrument time runs over --seconds of wall time.",
+    )
+    bd.add_argument("--seconds", default="10", metavar="S", help="wall time per pace (default 10)")
+    add_json(bd)
+    bd.set_defaults(func=cmd_bench_idle)
     ab = bsub.add_parser(
         "abuse",
         help="the served instrument under attack: memory, a bystander's round trips and missed blocks",

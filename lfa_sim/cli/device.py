@@ -43,6 +43,7 @@ def cmd_serve(args) -> int:
             scene=args.scene, bind=args.bind, data_bind=args.data_bind, speed=speed, lease_time=lease,
             server_key=args.server_key, client_keys=args.client_keys, record=args.record,
             overwrite=args.overwrite, scene_dirs=tuple(args.scenes or ()), verbose=args.verbose,
+            secop=args.secop, data_dir=args.data_dir,
         )
     )  # fmt: skip
     return 0
@@ -162,6 +163,14 @@ def register(sub) -> None:
         metavar="DIR",
         help="a folder of NAME.toml scenes that clients may load by name (repeatable)",
     )
+    sv.add_argument(
+        "--data-dir", default=".", metavar="DIR",
+        help="the folder `do record NAME` writes NAME.h5 into (default: the current folder)",
+    )  # fmt: skip
+    sv.add_argument(
+        "--secop", default=None, metavar="HOST:PORT",
+        help="serve a SECoP node too (line-based JSON over TCP, e.g. 127.0.0.1:10767; loopback only)",
+    )  # fmt: skip
     sv.add_argument("-v", "--verbose", action="store_true", help="log requests and state changes on stderr")
     sv.add_argument("--server-key", default=None, help="the server's CurveZMQ NAME.key_secret file")
     sv.add_argument(

@@ -1,4 +1,4 @@
-"""lfa-zmq/1.0: the wire contract between an LFA (real or simulated) and its clients.
+"""lfa-zmq/1.1 (and 1.0): the wire contract between an LFA (real or simulated) and its clients.
 
 Sans-I/O: bytes in, validated messages out, and back.  Both the server and
 the driver import this module and nothing else of each other.  See
@@ -22,7 +22,11 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
-VERSION = "lfa-zmq/1.0"
+VERSION = "lfa-zmq/1.1"
+#: the versions this codec reads; a reply is in the version of its request
+VERSIONS = ("lfa-zmq/1.0", "lfa-zmq/1.1")
+#: data blocks are as in 1.0 and say so, so that 1.0 clients read them
+BLOCK_VERSION = "lfa-zmq/1.0"
 MAX_MESSAGE = 1 << 14  # bytes, a request frame: refused before it is unpacked
 MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
 MAX_TEXT = 1000  # characters of an error text (the string limit of a frame is 4096)
@@ -34,7 +38,9 @@ LIMITS = dict(
     max_ext_len=0,
 )
 DTYPES = {"<f8", "<f4", "<i8", "<i4", "<u2", "|u1", "|b1"}
-OPS = ("identify", "describe", "read", "change", "do", "status", "ping", "lease", "fetch")
+OPS = ("identify", "describe", "read", "change", "do", "status", "ping", "lease", "fetch", "wait_until")
+#: operations new in 1.1
+OPS_1_1 = ("wait_until",)
 ID_MAX = 64  # a request id is an int >= 0 or a string of at most this many characters
 
 #: SECoP's error classes and ours; the text says what went wrong, the field where
@@ -157,6 +163,7 @@ class Request:
     value: object = None
     args: dict = field(default_factory=dict)
     client: str | None = None  # who asks: the lease holder's token, or None for an observer
+    v: str = VERSION  # the protocol version the request speaks (its reply speaks it too)
 
 
 def _check_id(rid):
@@ -171,7 +178,7 @@ def _check_id(rid):
 def encode_request(req: Request) -> bytes:
     """A request frame; one the other end would refuse (over the size or string limits) is
     refused here, with the reason, rather than sent."""
-    msg = {"v": VERSION, "id": req.id, "op": req.op}
+    msg = {"v": req.v, "id": req.id, "op": req.op}
     if req.name is not None:
         msg["name"] = req.name
     if req.value is not None:
@@ -193,18 +200,23 @@ def decode_request(frame: bytes) -> Request:
         msg = unpack(frame)
     except LFAError as exc:
         exc.request_id = _leading_id(frame)
+        exc.version = leading_version(frame)
         raise
     rid = None
+    version = VERSION
     if isinstance(msg, dict):
         try:
             _check_id(msg.get("id"))
             rid = msg.get("id")
         except LFAError:
             pass
+        if msg.get("v") in VERSIONS:
+            version = msg["v"]
     try:
         return _request(msg)
     except LFAError as exc:
         exc.request_id = rid
+        exc.version = version  # the error reply is in the version the client spoke, if it did
         raise
 
 
@@ -214,11 +226,12 @@ def _request(msg) -> Request:
     unknown = set(msg) - {"v", "id", "op", "name", "value", "args", "client"}
     if unknown:
         raise ProtocolError(f"unknown request keys {sorted(unknown)}", sorted(unknown)[0])
-    if msg.get("v") != VERSION:
-        raise ProtocolError(f"protocol version {msg.get('v')!r}: this end speaks {VERSION}", "v")
+    v = msg.get("v")
+    if v not in VERSIONS:
+        raise ProtocolError(f"protocol version {str(v)[:40]!r}: this end speaks {', '.join(VERSIONS)}", "v")
     _check_id(msg.get("id"))
     op = msg.get("op")
-    if op not in OPS:
+    if op not in OPS or (v == "lfa-zmq/1.0" and op in OPS_1_1):
         raise LFAError("NoSuchCommand", f"unknown operation {op!r}: one of {', '.join(OPS)}", "op")
     name = msg.get("name")
     if name is not None and (not isinstance(name, str) or not 0 < len(name) <= 128):
@@ -229,25 +242,40 @@ def _request(msg) -> Request:
     client = msg.get("client")
     if client is not None and (not isinstance(client, str) or not 0 < len(client) <= ID_MAX):
         raise ProtocolError("client must be a token string", "client")
-    return Request(id=msg["id"], op=op, name=name, value=msg.get("value"), args=args, client=client)
+    return Request(id=msg["id"], op=op, name=name, value=msg.get("value"), args=args, client=client, v=v)
 
 
-def _leading_id(frame) -> int | str | None:
-    """The ``id`` of a map whose first few keys hold it, read without unpacking the rest."""
+def _leading(frame, name: str):
+    """The value of key ``name`` of a map whose first few keys hold it, read without unpacking
+    the rest; None where it cannot be read."""
     try:
         u = msgpack.Unpacker(raw=False, max_buffer_size=len(frame) + 1, **LIMITS)
         u.feed(bytes(frame))
         n = u.read_map_header()
         for _ in range(min(n, 8)):
             key = u.unpack()
-            if key == "id":
-                rid = u.unpack()
-                _check_id(rid)
-                return rid
+            if key == name:
+                return u.unpack()
             u.skip()
-    except Exception:  # noqa: BLE001 - hostile input: no id then
+    except Exception:  # noqa: BLE001 - hostile input: nothing then
         return None
     return None
+
+
+def _leading_id(frame) -> int | str | None:
+    """The ``id`` of a map whose first few keys hold it, read without unpacking the rest."""
+    rid = _leading(frame, "id")
+    try:
+        _check_id(rid)
+    except LFAError:
+        return None
+    return rid
+
+
+def leading_version(frame) -> str:
+    """The version a request frame says it speaks (read as :func:`_leading_id`), or :data:`VERSION`."""
+    v = _leading(frame, "v")
+    return v if v in VERSIONS else VERSION
 
 
 def request_id_of(frame: bytes):
@@ -261,9 +289,10 @@ def request_id_of(frame: bytes):
         return None
 
 
-def encode_reply(rid, value=None, error: LFAError | None = None, **extra) -> bytes:
-    """A reply frame; replies may carry data (``fetch``), so they may be up to ``MAX_BLOCK``."""
-    msg = {"v": VERSION, "id": rid, "ok": error is None}
+def encode_reply(rid, value=None, error: LFAError | None = None, v: str = VERSION, **extra) -> bytes:
+    """A reply frame in version ``v``; replies may carry data (``fetch``), so they may be up to
+    ``MAX_BLOCK``.  ``extra``: keys beside the value (1.1: ``t`` and ``wall``)."""
+    msg = {"v": v, "id": rid, "ok": error is None}
     if error is not None:
         msg["error"] = error.as_dict()
     else:
@@ -272,11 +301,11 @@ def encode_reply(rid, value=None, error: LFAError | None = None, **extra) -> byt
     return pack(msg, limit=MAX_BLOCK)
 
 
-def encode_blocks_reply(rid, frames: list) -> bytes:
+def encode_blocks_reply(rid, frames: list, v: str = VERSION) -> bytes:
     """The reply to ``fetch`` from the blocks' frames as published (:func:`encode_block`), spliced
     in without unpacking them: the same bytes as ``encode_reply(rid, [block, ...])`` would give."""
     p = msgpack.Packer(use_bin_type=True)
-    head = p.pack_map_header(4) + p.pack("v") + p.pack(VERSION) + p.pack("id") + p.pack(rid)
+    head = p.pack_map_header(4) + p.pack("v") + p.pack(v) + p.pack("id") + p.pack(rid)
     head += p.pack("ok") + p.pack(True) + p.pack("value") + p.pack_array_header(len(frames))
     out = b"".join([head, *frames])
     if len(out) > MAX_BLOCK:
@@ -287,7 +316,7 @@ def encode_blocks_reply(rid, frames: list) -> bytes:
 def decode_reply(frame: bytes) -> dict:
     """``{"id", "ok", "value" | "error", ...}``; raises :class:`ProtocolError` if malformed."""
     msg = unpack(frame, limit=MAX_BLOCK)
-    if not isinstance(msg, dict) or msg.get("v") != VERSION or "ok" not in msg or "id" not in msg:
+    if not isinstance(msg, dict) or msg.get("v") not in VERSIONS or "ok" not in msg or "id" not in msg:
         raise ProtocolError("not an lfa-zmq reply")
     if not msg["ok"]:
         err = msg.get("error")
@@ -308,7 +337,7 @@ TOPIC_EVENT = b"event"
 
 def encode_block(session: str, seq: int, t0: float, rate: float, channels: dict, state=None) -> bytes:
     """A data block: ``state``, the instrument's state at the block's end, where the sender knows it."""
-    msg = {"v": VERSION, "session": session, "seq": seq, "t0": t0, "rate": rate, "channels": channels}
+    msg = {"v": BLOCK_VERSION, "session": session, "seq": seq, "t0": t0, "rate": rate, "channels": channels}
     if state is not None:
         msg["state"] = state
     return pack(msg, limit=MAX_BLOCK)
@@ -316,7 +345,7 @@ def encode_block(session: str, seq: int, t0: float, rate: float, channels: dict,
 
 def decode_block(frame: bytes) -> dict:
     msg = unpack(frame, limit=MAX_BLOCK)
-    if not isinstance(msg, dict) or msg.get("v") != VERSION or not isinstance(msg.get("channels"), dict):
+    if not isinstance(msg, dict) or msg.get("v") not in VERSIONS or not isinstance(msg.get("channels"), dict):
         raise ProtocolError("not an lfa-zmq data block")
     for key in ("session", "seq", "t0", "rate"):
         if key not in msg:
@@ -324,8 +353,26 @@ def decode_block(frame: bytes) -> dict:
     return msg
 
 
+def encode_event(session: str, name: str, value, t: float, wall: float) -> bytes:
+    """An event (1.1, topic ``event``): a parameter or the state changed to ``value`` at instrument
+    time ``t`` (s), wall time ``wall`` (s since the epoch)."""
+    msg = {"v": VERSION, "session": session, "name": name, "value": value, "t": t, "wall": wall}
+    return pack(msg, limit=MAX_MESSAGE)
+
+
+def decode_event(frame: bytes) -> dict:
+    msg = unpack(frame)
+    if not isinstance(msg, dict) or msg.get("v") not in VERSIONS or "name" not in msg or "t" not in msg:
+        raise ProtocolError("not an lfa-zmq event")
+    return msg
+
+
 __all__ = [
     "VERSION",
+    "VERSIONS",
+    "BLOCK_VERSION",
+    "encode_event",
+    "decode_event",
     "MAX_MESSAGE",
     "ERROR_CLASSES",
     "MAX_BLOCK",

@@ -143,3 +143,17 @@ def test_client_side_recording(server, tmp_path):
     with h5py.File(tmp_path / "client.h5") as f:
         assert nexus_default_plot(f).shape == (5000,)
         np.testing.assert_array_equal(f["entry/instrument/normal_force/value"][()], data["normal_force"])
+
+
+def test_dynamic_map_offline_through_the_sweep(tmp_path):
+    stem = tmp_path / "dm"
+    r = subprocess.run(
+        [sys.executable, str(SCRIPTS / "dynamic_map.py"), "--offline", "fig6", "--speeds", "5e-6",
+         "28e-6", "--forces", "1e-3", "7.2e-3", "--settle", "15", "--seconds", "10", "--workers", "1",
+         "--out", str(stem)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("4 points") and (stem.with_suffix(".png")).stat().st_size > 10_000
+    with h5py.File(stem.with_suffix(".h5")) as f:
+        assert f["entry/data/stick_slip"].shape == (4,)

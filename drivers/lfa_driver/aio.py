@@ -1,0 +1,323 @@
+"""``AsyncLFA``: the driver's methods as coroutines, over the same codec, for asyncio programs
+(a Bluesky RunEngine's loop, a GUI): nothing blocks the event loop.
+
+One DEALER socket; a reader task hands each reply to the coroutine that waits for its id, so
+any number of coroutines may ask at once.  ``control()`` is an async context manager, shared by
+concurrent and nested users (one lease, renewed by a heartbeat task, released by the last).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import math
+import os
+
+import lfa_protocol as P
+import numpy as np
+import zmq
+import zmq.asyncio
+from lfa_protocol import LFAError
+
+from . import ENDPOINT, InstrumentFault, LeaseLost, NoServer, SessionChanged, StateChanged
+
+
+class AsyncLFA:
+    """An instrument at ``endpoint``; the arguments are those of :class:`lfa_driver.LFA`."""
+
+    def __init__(self, endpoint: str = "tcp://127.0.0.1:5555", timeout: float = 2.0, retries: int = 3,
+                 protocol: str = P.VERSION):  # fmt: skip
+        if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
+            raise LFAError("WrongType", f"endpoint {endpoint!r}: expected tcp://HOST:PORT", "endpoint")
+        if protocol not in P.VERSIONS:
+            raise LFAError("WrongType", f"protocol {protocol!r}: one of {', '.join(P.VERSIONS)}", "protocol")
+        self.endpoint, self.timeout, self.retries, self.protocol = (
+            endpoint,
+            float(timeout),
+            int(retries),
+            protocol,
+        )
+        self._ctx = zmq.asyncio.Context.instance()
+        self._sock = None
+        self._reader: asyncio.Task | None = None
+        self._pending: dict = {}
+        self._ids = itertools.count(int.from_bytes(os.urandom(4), "little"))
+        self._token: str | None = None
+        self._lease_lock: asyncio.Lock | None = None
+        self._lease_depth = 0
+        self._lease_lost: str | None = None
+        self._heartbeat: asyncio.Task | None = None
+        self.stamps: tuple = (None, None)
+
+    # -- connection ----------------------------------------------------------------------
+    async def connect(self):
+        if self._sock is not None:
+            return self
+        s = self._ctx.socket(zmq.DEALER)
+        s.setsockopt(zmq.LINGER, 100)
+        s.setsockopt(zmq.IMMEDIATE, 1)
+        s.setsockopt(zmq.MAXMSGSIZE, P.MAX_BLOCK + 4096)
+        if self.endpoint.startswith("tcp://["):
+            s.setsockopt(zmq.IPV6, 1)
+        s.connect(self.endpoint)
+        self._sock = s
+        self._lease_lock = asyncio.Lock()
+        self._reader = asyncio.get_running_loop().create_task(self._read_replies())
+        return self
+
+    async def close(self):
+        if self._heartbeat:
+            self._heartbeat.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._heartbeat
+        if self._token:
+            with contextlib.suppress(LFAError):
+                await self.request("lease", value="release")
+            self._token = None
+        if self._reader:
+            self._reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._reader
+        if self._sock is not None:
+            self._sock.close(linger=100)
+            self._sock = None
+
+    async def __aenter__(self):
+        return await self.connect()
+
+    async def __aexit__(self, *exc):
+        await self.close()
+        return False
+
+    async def _read_replies(self):
+        while True:
+            frame = await self._sock.recv()
+            try:
+                msg = P.decode_reply(frame)
+            except LFAError:
+                continue
+            fut = self._pending.get(msg["id"])
+            if fut is not None and not fut.done():
+                fut.set_result(msg)
+
+    # -- requests ------------------------------------------------------------------------
+    async def request(self, op: str, name=None, value=None, args=None, token=None, timeout=None):
+        """One request, answered or raised within ``timeout`` (default the driver's), resent
+        with the same id meanwhile; concurrent requests are matched to their replies by id."""
+        await self.connect()
+        if self._lease_lost and token is None and self._token is not None:
+            why, self._lease_lost, self._token = self._lease_lost, None, None
+            raise LeaseLost(why)
+        rid = next(self._ids)
+        client = token if token is not None else self._token
+        frame = P.encode_request(
+            P.Request(id=rid, op=op, name=name, value=value, args=args or {}, client=client, v=self.protocol)
+        )
+        limit = self.timeout if timeout is None else float(timeout)
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + limit
+        interval = limit / (self.retries + 1)
+        while loop.time() < deadline:
+            fut = loop.create_future()
+            self._pending[rid] = fut
+            try:
+                await self._sock.send(frame)
+                msg = await asyncio.wait_for(fut, min(interval, max(0.0, deadline - loop.time())))
+            except TimeoutError:
+                continue
+            finally:
+                self._pending.pop(rid, None)
+            if not msg["ok"]:
+                err = P.error_from_reply(msg)
+                if err.error_class == "IsBusy" and err.field == "rate":
+                    await asyncio.sleep(0.02)
+                    continue
+                if err.error_class == "NotControlling" and token is None and client and client == self._token:
+                    self._token = None
+                    raise LeaseLost(f"the control lease was lost: {err.text}")
+                raise err
+            if "t" in msg:
+                self.stamps = (msg["t"], msg.get("wall"))
+            return msg.get("value")
+        raise NoServer(f"no server answering at {self.endpoint} within {limit:g} s to {op}")
+
+    async def identify(self):
+        return await self.request("identify")
+
+    async def describe(self):
+        return await self.request("describe")
+
+    async def status(self):
+        return await self.request("status")
+
+    async def read(self, name: str):
+        return await self.request("read", name=name)
+
+    async def change(self, name: str, value):
+        return await self.request("change", name=name, value=value)
+
+    async def do(self, command: str, **args):
+        return await self.request("do", name=command, args=args)
+
+    # -- control -------------------------------------------------------------------------
+    @contextlib.asynccontextmanager
+    async def control(self):
+        """The control lease for the block, shared by concurrent and nested users."""
+        await self.connect()
+        async with self._lease_lock:
+            if self._lease_depth == 0:
+                self._lease_lost = None
+                lease = await self.request("lease", value="acquire")
+                self._token = lease["token"]
+                self._heartbeat = asyncio.get_running_loop().create_task(
+                    self._beat(self._token, float(lease["lease_time"]) / 4.0)
+                )
+            self._lease_depth += 1
+        try:
+            yield self
+        finally:
+            async with self._lease_lock:
+                self._lease_depth -= 1
+                if self._lease_depth == 0:
+                    self._heartbeat.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await self._heartbeat
+                    self._heartbeat = None
+                    if not self._lease_lost and self._token:
+                        with contextlib.suppress(LFAError):
+                            await self.request("lease", value="release")
+                    self._token, self._lease_lost = None, None
+
+    async def _beat(self, token, period):
+        while True:
+            await asyncio.sleep(period)
+            try:
+                await self.request("lease", value="renew", token=token)
+            except LFAError as exc:
+                self._lease_lost = f"the control lease was lost: {exc}"
+                return
+
+    # -- the instrument ------------------------------------------------------------------
+    async def wait_for(self, state: str, timeout: float = 60.0, poll: float = 0.02):
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while loop.time() < deadline:
+            st = await self.status()
+            if st["state"] == state:
+                return st
+            if st["state"] == "fault" and state != "fault":
+                raise InstrumentFault(st["fault"])
+            await asyncio.sleep(poll)
+        raise LFAError("Timeout", f"the instrument did not reach {state!r} within {timeout:g} s")
+
+    async def approach(self, normal_force: float, timeout: float = 120.0):
+        await self.do("approach", normal_force=normal_force)
+        return await self.wait_for("in_contact", timeout)
+
+    async def set_drive_speed(self, speed: float):
+        return await self.change("drive_speed", speed)
+
+    async def start(self):
+        return await self.do("start")
+
+    async def stop(self):
+        return await self.do("stop")
+
+    async def retract(self, timeout: float = 120.0):
+        await self.do("retract")
+        return await self.wait_for("idle", timeout)
+
+    async def tare(self, timeout: float = 5.0):
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while True:
+            try:
+                return await self.do("tare")
+            except LFAError as exc:
+                if exc.error_class != "IsBusy" or "out of contact" not in exc.text or loop.time() > deadline:
+                    raise
+                await asyncio.sleep(0.05)
+
+    async def wait_until(self, t: float, timeout: float | None = None) -> float:
+        """Until instrument time reaches ``t`` (s) (1.1)."""
+        if timeout is None:
+            now = float((await self.status())["time"])
+            timeout = self.timeout + max(0.0, float(t) - now) * 1.5
+        return float((await self.request("wait_until", value=float(t), timeout=timeout))["t"])
+
+    async def acquire(
+        self, seconds: float, start: float | None = None, allow_state_change: bool = False
+    ) -> dict:
+        """As :meth:`lfa_driver.LFA.acquire`, without blocking the event loop."""
+        info = await self.identify()
+        rate = float(info["sample_rate"])
+        need = int(round(seconds * rate))
+        if need < 1:
+            raise LFAError("RangeError", f"seconds = {seconds!r}: at least one sample", "seconds")
+        sub = self._ctx.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.setsockopt(zmq.RCVHWM, 100_000)
+        sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)
+        sub.connect(info["data_endpoint"])
+        parts: list = []
+        state0 = None
+        offset = 0
+        try:
+            while True:
+                try:
+                    _topic, frame = await asyncio.wait_for(sub.recv_multipart(), self.timeout)
+                except TimeoutError:
+                    raise LFAError("Timeout", f"no data block within {self.timeout:g} s") from None
+                blk = P.decode_block(frame)
+                if blk["session"] != info["session"]:
+                    raise SessionChanged("the instrument began a new session")
+                got = await self._next_blocks(parts, blk, start, rate)
+                if got is None:
+                    continue
+                for b in got:
+                    state = b.get("state")
+                    state0 = state if state0 is None else state0
+                    if state == "fault":
+                        raise InstrumentFault("a fault latched during the acquisition")
+                    if state is not None and state != state0 and not allow_state_change:
+                        raise StateChanged(
+                            f"the instrument went from {state0} to {state} during the acquisition"
+                        )
+                parts.extend(got)
+                if start is not None:
+                    offset = max(0, int(math.ceil((start - parts[0]["t0"]) * rate - 1e-6)))
+                if sum(b["channels"]["normal_force"].size for b in parts) - offset >= need:
+                    break
+        finally:
+            sub.close(linger=0)
+        out = {
+            k: np.concatenate([b["channels"][k] for b in parts])[offset : offset + need]
+            for k in parts[0]["channels"]
+        }
+        out["time"] = parts[0]["t0"] + (offset + np.arange(need)) / rate
+        return out
+
+    async def _next_blocks(self, parts, blk, start, rate):
+        if not parts:
+            first = blk["seq"]
+            if start is not None:
+                n = blk["channels"]["normal_force"].size
+                ahead = int(math.floor((start - blk["t0"]) * rate / n + 1e-9))
+                if ahead > 0:
+                    return None
+                first = max(0, blk["seq"] + ahead)
+            return await self._fetch(first, blk["seq"] - 1) + [blk]
+        expected = parts[-1]["seq"] + 1
+        if blk["seq"] < expected:
+            return None
+        return await self._fetch(expected, blk["seq"] - 1) + [blk]
+
+    async def _fetch(self, a, b):
+        out = []
+        for lo in range(a, b + 1, 100):
+            out += await self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + 99, b)})
+        return out
+
+
+__all__ = ["AsyncLFA"]
