@@ -13,13 +13,20 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
     Returns the median real-time factor over the chunks (noise and the
     finite-bandwidth loop on, as the scene says), and the memory held at the
     start and the end of the run (resident set size and Python allocations).
+    The stage's travel is made long enough for it to slide throughout: at the
+    scene's 10 mm the fig6 stage reaches its end after 357 s and stands, and a
+    standing instrument is cheaper (about 1.0 contact steps per sample against
+    1.26 sliding), so an hour would mostly measure it parked.
     """
     import resource
     import tracemalloc
 
-    from .. import scenes
+    from .. import scenes, schema
 
     sc = scenes.load(scene_name)
+    need = 1.2 * duration * sc.drive_speed + 1e-3
+    travel = min(need, schema.VALUES["stage.travel"].quantity.high)
+    sc = scenes.with_overrides(sc, [f"stage.travel={travel!r}"])
     eng = sc.engine()
     compile_s = eng.warm_up()
     rate = eng.sample_rate
@@ -48,6 +55,8 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
         "max_rss_bytes": int(rss_kb) * 1024,
         "compile_seconds": compile_s,
         "steps_per_sample": eng.steps_per_sample,
+        "stage_travel_m": travel,
+        "slid_throughout": need <= travel,
     }
 
 

@@ -21,7 +21,9 @@ def cmd_bench_realtime(args) -> int:
         f"(range {res['realtime_factor_min']:.0f}-{res['realtime_factor_max']:.0f}x over 60 s chunks)",
         f"  Python memory held: {res['python_memory_first_chunk_bytes'] / 1e6:.2f} MB after the first chunk, "
         f"{res['python_memory_last_chunk_bytes'] / 1e6:.2f} MB after the last",
-        f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s",
+        f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s; "
+        f"stage travel {res['stage_travel_m'] * 1e3:.0f} mm"
+        + (" (slid throughout)" if res["slid_throughout"] else " (NOT enough to slide throughout)"),
         f"  {lsoda['seconds']:g} s of the whole instrument: {lsoda['instrument_s']:.3f} s "
         f"({lsoda['ns_per_tick']:.0f} ns per tick); scipy LSODA (rtol 1e-6, numpy rhs) on the bare Eq. (26): "
         f"{lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster",
