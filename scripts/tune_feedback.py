@@ -7,6 +7,16 @@ overshoot and the settling time (within 5% of the step). It then slides at
 --drive-speed and records the largest |F_n - setpoint| / setpoint. It suggests
 the gains with the smallest excursion among those that settle with less than
 25% overshoot. Writes STEM.h5 (one row per gain pair) and STEM.png.
+
+With --model SCENE it first asks the instrument's linear model (``lfa-sim loop``
+and ``lfa-sim stability-boundary --scene``: the tick loop's one-period map at
+steady sliding) for every gain pair: the crossover, the phase and gain margins,
+and the lowest normal force at which sliding turns to stick-slip at
+--drive-speed, and suggests the fastest pair (highest crossover) with at least
+--phase-margin and --gain-margin; then it measures every pair on the instrument
+and prints model and measurement side by side.  (The model says nothing of the
+F_n excursion during a slip, a large motion outside a linear model: that is
+measured.)
 """
 
 from __future__ import annotations
@@ -55,6 +65,64 @@ def metrics(f, rate, f0, f1):
     return rise, over, settle
 
 
+def report(rows, predicted, a):
+    """Each pair's measurements, and the model's predictions beside them; the model's suggestion."""
+    for r in rows:
+        model = ""
+        m = predicted.get((r[0], r[1]))
+        if m:
+            b = m["boundary_N"]
+            model = (
+                f"  | model at {m['model_normal_force_N'] * 1e3:.3g} mN: "
+                f"crossover {m['crossover_Hz'] or float('nan'):.3g} Hz, "
+                f"phase margin {m['phase_margin_deg'] or float('nan'):.0f} deg, "
+                f"gain margin {m['gain_margin_dB'] or float('inf'):.3g} dB, "
+                + (f"stick-slip above {b * 1e3:.3g} mN" if b else "steady up to 0.15 N")
+            )
+        print(f"gain {r[0]:.2g} m/N, T_i {r[1] * 1e3:.3g} ms: rise {r[2] * 1e3:.3g} ms, "
+              f"overshoot {100 * r[3]:.0f}%, settling {r[4] * 1e3:.3g} ms, "
+              f"excursion in slip {100 * r[5]:.2f}%{model}")  # fmt: skip
+    if not predicted:
+        return
+    good = [
+        (m["crossover_Hz"] or 0.0, k)
+        for k, m in predicted.items()
+        if (m["phase_margin_deg"] or 0) >= a.phase_margin and (m["gain_margin_dB"] or 1e9) >= a.gain_margin
+    ]
+    if good:
+        _, (gg, tt) = max(good)
+        print(f"the model suggests: gain {gg:.3g} m/N, integral time {tt:.3g} s (the fastest pair with "
+              f"margins >= {a.phase_margin:g} deg and {a.gain_margin:g} dB)")  # fmt: skip
+    else:
+        print("the model finds no pair with the margins asked for")
+
+
+def model_predictions(a) -> dict:
+    """``lfa-sim loop`` and ``lfa-sim stability-boundary --scene`` for every gain pair (the
+    simulator's command line, so that this script imports nothing of it)."""
+    import json
+    import subprocess
+
+    out = {}
+    for gain, ti in itertools.product(a.gains, a.integral_times):
+        sets = ["--set", f"loop.gain={gain!r}", "--set", f"loop.integral_time={ti!r}"]
+        args = ["stability-boundary", "--scene", a.model, "--drive-speed", repr(a.drive_speed), *sets]
+        b = _lfa_sim([*args, "--json"], subprocess, json)[0]["normal_force_N"]
+        # the loop's margins mean something about a stable state: at the load, or below the boundary
+        fn = a.normal_force if b is None or a.normal_force < 0.8 * b else 0.8 * b
+        op = ["--normal-force", repr(fn), "--drive-speed", repr(a.drive_speed)]
+        loop = _lfa_sim(["loop", "--scene", a.model, *sets, *op, "--json"], subprocess, json)
+        out[(gain, ti)] = {**loop, "boundary_N": b, "model_normal_force_N": fn}
+    return out
+
+
+def _lfa_sim(args, subprocess, json):
+    r = subprocess.run([sys.executable, "-m", "lfa_sim.cli", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError((r.stderr.strip().splitlines() or ["lfa-sim failed"])[-1])
+    return json.loads(r.stdout)
+
+
 def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--gains", type=float, nargs="+", default=[2.5e-5, 5e-5, 1e-4], help="P-gains (m/N)")
@@ -65,8 +133,18 @@ def main(argv=None) -> int:
     p.add_argument("--drive-speed", type=float, default=28e-6, help="v_s for the slip excursion (m/s)")
     p.add_argument("--settle", type=float, default=8.0, help="s of sliding before the excursion record")
     p.add_argument("--seconds", type=float, default=6.0, help="s of the excursion record")
+    p.add_argument("--model", metavar="SCENE", default=None,
+                   help="the scene the instrument runs, for the model's predictions (e.g. fig6)")  # fmt: skip
+    p.add_argument("--phase-margin", type=float, default=45.0, help="--model: least phase margin (deg)")
+    p.add_argument("--gain-margin", type=float, default=6.0, help="--model: least gain margin (dB)")
     a = p.parse_args(argv)
     stem = a.out or "tune_feedback"
+    predicted = {}
+    if a.model:
+        try:
+            predicted = model_predictions(a)
+        except RuntimeError as exc:
+            return fail(str(exc))
     rows = []
     traces = {}
     try:
@@ -130,10 +208,7 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(f"{stem}.png")
     pl.close(fig)
-    for r in rows:
-        print(f"gain {r[0]:.2g} m/N, T_i {r[1] * 1e3:.3g} ms: rise {r[2] * 1e3:.3g} ms, "
-              f"overshoot {100 * r[3]:.0f}%, settling {r[4] * 1e3:.3g} ms, "
-              f"excursion in slip {100 * r[5]:.2f}%")  # fmt: skip
+    report(rows, predicted, a)
     if suggestion:
         print(
             f"suggested: gain {suggestion['gain']:.3g} m/N, integral time {suggestion['integral_time']:.3g} s"

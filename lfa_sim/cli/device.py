@@ -145,7 +145,7 @@ def register(sub) -> None:
     """The device commands' parsers."""
     sv = sub.add_parser(
         "serve",
-        help="serve the instrument over ZeroMQ (lfa-zmq/1.0) as a device",
+        help="serve the instrument as a device: lfa-zmq/1.1 (and 1.0) over ZeroMQ, SECoP with --secop",
         description="Serve a scene as an LFA device: commands on a ROUTER socket (--bind), data blocks "
         "on a PUB socket (--data-bind, default the next port), paced to the wall clock unless --speed "
         "says otherwise. Loopback only, unless CurveZMQ keys are given.",

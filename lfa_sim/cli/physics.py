@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
@@ -21,12 +22,64 @@ from .common import (
 )
 
 
+def _scene_of(args, extra=()):
+    """The scene of ``--scene``, with ``--set SECTION.KEY=VALUE`` and the operating point given."""
+    from .. import scenes
+
+    sc = scenes.load(args.scene)
+    sets = list(args.set or [])
+    for name in ("normal_force", "drive_speed"):
+        v = getattr(args, name, None)
+        if v is not None:
+            sets.append(f"operating.{name}={v}")
+    return scenes.with_overrides(sc, sets + list(extra))
+
+
+def _instrument_steady(args) -> int:
+    from ..engine import linear
+
+    sc = _scene_of(args)
+    fn, vs = sc.normal_force, sc.drive_speed
+    lin = linear.scan(sc, [fn])[0]
+    lam = lin.dominant()
+    ch = lin.channels
+    payload = {
+        "model": "instrument",
+        "scene": sc.name,
+        "normal_force_N": fn,
+        "drive_speed_m_s": vs,
+        "penetration_depth_m": ch["true_depth"],
+        "friction_force_N": ch["lateral_force"],
+        "eigenvalues": [
+            [float(z.real), float(z.imag)] for z in sorted(lin.continuous_rates(), key=lambda z: -z.real)[:4]
+        ],
+        "eigenvalue_units": "1/s",
+        "spectral_radius": lin.spectral_radius,
+        "stable": bool(lin.stable),
+        "growth_rate_1_s": lam.real,
+        "frequency_Hz": abs(lam.imag) / (2 * np.pi),
+        "fixed_point_residual": lin.residual,
+    }
+    lines = [
+        f"the instrument ({sc.name}) in steady sliding at F_n = {fn:.4g} N, v_s = {vs:.4g} m/s",
+        f"  friction force      {ch['lateral_force']:.4g} N (measured)",
+        f"  penetration depth   {ch['true_depth']:.4g} m",
+        f"  spectral radius of the one-period map  {lin.spectral_radius:.8f}",
+        f"  its slowest mode: growth {lam.real:.4g} 1/s at {abs(lam.imag) / (2 * np.pi):.4g} Hz",
+        f"  steady sliding is   {'STABLE' if lin.stable else 'UNSTABLE (stick-slip expected)'}",
+    ]
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
 def cmd_steady(args) -> int:
     from ..physics import stability, steady
 
+    if args.scene:
+        return _instrument_steady(args)
     p = model_params(args)
-    fn = schema.model_value("normal_force", args.normal_force)
-    vs = schema.model_value("drive_speed", args.drive_speed)
+    fn = schema.model_value("normal_force", args.normal_force if args.normal_force is not None else 7.2e-3)
+    vs = schema.model_value("drive_speed", args.drive_speed if args.drive_speed is not None else 28e-6)
     st = steady.steady_state(p, fn, vs)
     lam = stability.eigenvalues(p, fn, vs)
     stable = bool(stability.is_stable(p, fn, vs))
@@ -61,9 +114,131 @@ def cmd_steady(args) -> int:
     return 0
 
 
+def _instrument_boundary(args) -> int:
+    from ..engine import linear
+
+    speeds = number_list(args.drive_speed, "drive_speed")
+    family = [None]
+    fname = None
+    if args.family:
+        fname, _, vals = args.family.partition("=")
+        fname = fname.strip()
+        if fname not in schema.VALUES or not vals:
+            raise ParameterError(
+                "--family", args.family, "SECTION.KEY=V1,V2,... of the scene, e.g. loop.gain=5e-5,2e-4"
+            )
+        family = [x.strip() for x in vals.split(",") if x.strip()]
+        for x in family:
+            schema.VALUES[fname].check(x, text=True, name=fname)
+    rows = []
+    for member in family:
+        extra = [] if member is None else [f"{fname}={member}"]
+        for v in speeds:
+            sc = _scene_of(argparse.Namespace(scene=args.scene, set=args.set, drive_speed=v), extra)
+            f = linear.boundary(sc)
+            row = {"drive_speed_m_s": v, "normal_force_N": f, "model": "instrument", "scene": sc.name}
+            if fname:
+                row[fname] = member
+            rows.append(row)
+    lines = [f"the instrument ({args.scene}): lowest F_n at which steady sliding is unstable (rho = 1)"]
+    head = f"  {'v_s (m/s)':>12}  {'F_n (N)':>12}" + (f"  {fname}" if fname else "")
+    lines.append(head)
+    for r in rows:
+        f = r["normal_force_N"]
+        txt = "stable up to 0.15 N" if f is None else f"{f:.5g}"
+        lines.append(f"  {r['drive_speed_m_s']:>12.4g}  {txt:>12}" + (f"  {r[fname]}" if fname else ""))
+    emit(args, rows, "\n".join(lines))
+    return 0
+
+
+def cmd_loop(args) -> int:
+    from ..engine import linear
+
+    sc = _scene_of(args)
+    if args.out and os.path.splitext(args.out)[1].lower() not in (".png", ".svg", ".pdf"):
+        raise ParameterError("--out", args.out, "a picture file: .png, .svg or .pdf")
+    L, lin = linear.loop(sc)
+    m = L.margins()
+    payload = {
+        "scene": sc.name,
+        "normal_force_N": sc.normal_force,
+        "drive_speed_m_s": sc.drive_speed,
+        "loop_gain_m_per_N": L.gain,
+        "loop_integral_time_s": L.integral_time,
+        **m,
+        "sliding_stable": bool(lin.stable),
+        "spectral_radius": lin.spectral_radius,
+        "slip_excursion": None,
+        "slip_excursion_note": SLIP_NOTE,
+    }
+
+    def fmt(v, unit, digits=4):
+        return "none up to the Nyquist frequency" if v is None else f"{v:.{digits}g} {unit}"
+
+    lines = [
+        f"the normal-force loop of {sc.name} in steady sliding at F_n = {sc.normal_force:.4g} N, "
+        f"v_s = {sc.drive_speed:.4g} m/s (P-gain {L.gain:.3g} m/N, T_i {L.integral_time:.3g} s)",
+        f"  crossover        {fmt(m['crossover_Hz'], 'Hz')}",
+        f"  phase margin     {fmt(m['phase_margin_deg'], 'deg', 3)}",
+        f"  gain margin      {fmt(m['gain_margin_dB'], 'dB', 3)}"
+        + ("" if m["phase_crossover_Hz"] is None else f" (at {m['phase_crossover_Hz']:.4g} Hz)"),
+        f"  bandwidth        {fmt(m['bandwidth_Hz'], 'Hz')} (closed loop, -3 dB)",
+        f"  steady sliding   {'stable' if lin.stable else 'UNSTABLE'} "
+        f"(spectral radius {lin.spectral_radius:.8f})"
+        + (
+            ""
+            if lin.stable
+            else ": the margins above describe a linearisation about an unstable state, "
+            "which the instrument leaves for stick-slip; take them below the stability boundary"
+        ),
+        f"  F_n during a slip: {SLIP_NOTE}",
+    ]
+    if args.out:
+        _bode(L, m, args.out, sc)
+        payload["out"] = args.out
+        lines.append(f"wrote {args.out}")
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+SLIP_NOTE = (
+    "not predicted: a slip moves the contact far from steady sliding (the depth and the lateral "
+    "force change by tens of percent), outside what a linear model holds; measure it "
+    "(scripts/tune_feedback.py)"
+)
+
+
+def _bode(L, m, path, sc):
+    from ..plots import _plt
+
+    plt = _plt()
+    f = np.geomspace(0.01, 0.499 / L.period_s, 2000)
+    lo = L.open_loop(f)
+    fig, ax = plt.subplots(2, 1, figsize=(6.4, 5.6), dpi=110, sharex=True)
+    ax[0].loglog(f, np.abs(lo), label="open loop L")
+    ax[0].loglog(f, np.abs(lo / (1 + lo)), "--", label="closed loop L/(1+L)")
+    ax[0].axhline(1.0, color="0.6", lw=0.8)
+    ax[0].set_ylabel("|gain|")
+    ax[0].legend(fontsize=8)
+    ax[1].semilogx(f, np.degrees(np.unwrap(np.angle(lo))))
+    ax[1].axhline(-180.0, color="0.6", lw=0.8)
+    ax[1].set_ylabel("phase of L (deg)")
+    ax[1].set_xlabel("frequency (Hz)")
+    if m["crossover_Hz"]:
+        for a in ax:
+            a.axvline(m["crossover_Hz"], color="r", lw=0.8)
+    ax[0].set_title(f"{sc.name}: crossover {m['crossover_Hz'] or 0:.3g} Hz, phase margin "
+                    f"{m['phase_margin_deg'] or 0:.0f} deg", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def cmd_boundary(args) -> int:
     from ..physics import stability, steady
 
+    if args.scene:
+        return _instrument_boundary(args)
     p = model_params(args)
     speeds = number_list(args.drive_speed, "drive_speed")
     frange = value_range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
@@ -95,6 +270,15 @@ def cmd_boundary(args) -> int:
         lines.append(f"  {r['drive_speed_m_s']:>12.4g}  {txt}")
     emit(args, rows, "\n".join(lines))
     return 0
+
+
+def _add_scene(p):
+    p.add_argument(
+        "--scene", default=None, metavar="NAME",
+        help="the instrument of a scene (fig6, table1 or a .toml file): its steady sliding and its "
+        "stability as a sampled-data system (the tick loop's one-period map: springs, piezo, heads, "
+        "filters, the digital PI); --set then takes the scene's SECTION.KEY=VALUE. Without it: Eq. (26)",
+    )  # fmt: skip
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -178,8 +362,9 @@ def register(sub) -> None:
         description="Steady sliding (Eqs. 27-29) and the eigenvalues of the Jacobian of "
         "Eq. (26) at one operating point.",
     )
-    s.add_argument("--normal-force", default=7.2e-3, metavar="N", help=operating_help("normal_force"))
-    s.add_argument("--drive-speed", default=28e-6, metavar="M_S", help=operating_help("drive_speed"))
+    s.add_argument("--normal-force", default=None, metavar="N", help=operating_help("normal_force"))
+    s.add_argument("--drive-speed", default=None, metavar="M_S", help=operating_help("drive_speed"))
+    _add_scene(s)
     add_model_set(s)
     s.set_defaults(func=cmd_steady)
 
@@ -201,8 +386,37 @@ def register(sub) -> None:
         help="force range in N (default 4e-7:0.15, the LFA's range)",
     )
     b.add_argument("--rtol", type=float, default=1e-6, help="relative precision of F_n (default 1e-6)")
+    _add_scene(b)
+    b.add_argument(
+        "--family", metavar="SECTION.KEY=V1,V2,...",
+        help="with --scene: one boundary per value of a scene value, e.g. loop.gain=5e-5,1e-4,2e-4",
+    )  # fmt: skip
     add_model_set(b)
     b.set_defaults(func=cmd_boundary)
+
+    lp = sub.add_parser(
+        "loop",
+        help="the normal-force loop at steady sliding: margins, crossover, bandwidth, a Bode plot",
+        description="Linearise the instrument of a scene at its steady sliding (the tick loop's one-period "
+        "map, the loop opened at the piezo command) and give the normal-force loop's gain and phase margins, "
+        "its crossover and closed-loop bandwidth; --out draws the Bode plot.",
+    )
+    lp.add_argument("--scene", default="fig6", help="fig6 (default), table1 or a .toml file")
+    lp.add_argument(
+        "--normal-force", default=None, metavar="N", help="the operating point (default: the scene's)"
+    )
+    lp.add_argument(
+        "--drive-speed", default=None, metavar="M_S", help="the operating point (default: the scene's)"
+    )
+    lp.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="change a scene value, e.g. loop.gain=1e-4",
+    )
+    lp.add_argument("--out", default=None, metavar="BODE.png", help="draw the Bode plot")
+    add_json(lp)
+    lp.set_defaults(func=cmd_loop)
 
     m = sub.add_parser(
         "stability-map",

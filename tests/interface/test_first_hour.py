@@ -46,8 +46,10 @@ def test_tare_over_the_wire(server_factory):
             lfa.retract()  # just retracted: the driver waits for a block with the tip free
             assert lfa.tare() == {"state": "idle"}
             tared = lfa.acquire(seconds=1.0)
+    # within a few of the ADC's steps (6 nm of the normal head: about 6 uN); how well a tare takes
+    # out drift, on seeded noise: tests/test_device.py
     for name in ("normal_force", "lateral_force"):
-        assert abs(float(np.mean(tared[name]))) < 5e-6, name
+        assert abs(float(np.mean(tared[name]))) < 15e-6, name
 
 
 def test_tare_is_refused_in_contact(server_factory):

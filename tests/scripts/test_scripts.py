@@ -117,6 +117,20 @@ def test_tune_feedback_orders_and_suggests(server, tmp_path):
     assert "suggested" in out
 
 
+def test_tune_feedback_puts_the_models_predictions_beside_the_measurements(server, tmp_path):
+    out, _f = run(
+        server, "tune_feedback.py", tmp_path, "--gains", "2.5e-5", "2e-4", "--integral-times", "2e-3",
+        "--settle", "5", "--seconds", "4", "--model", "fig6",
+    )  # fmt: skip
+    _f.close()
+    lines = [x for x in out.splitlines() if x.startswith("gain ")]
+    assert len(lines) == 2 and all("| model at" in x and "stick-slip above" in x for x in lines)
+    # the model's boundary falls with the gain (the faster loop holds F_n, as Eq. 26 does)
+    b = [float(x.split("stick-slip above ")[1].split(" mN")[0]) for x in lines]
+    assert b[1] < b[0]
+    assert "the model suggests" in out or "the model finds no pair" in out
+
+
 def test_calibrate_recovers_the_true_constants(server, tmp_path):
     from lfa_sim import scenes
 

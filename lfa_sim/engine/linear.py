@@ -1,0 +1,415 @@
+"""Steady sliding of the whole instrument and its linear stability, from the tick loop itself.
+
+The instrument is a sampled-data system: per sample period the controller
+acts on the last measured normal force, the piezo moves, the contact (sprung
+through the leaf springs) is integrated over the period, and the heads'
+signals pass the anti-alias filters to the ADC.  Its *one-period map* takes the
+state at one sample to the state at the next; steady sliding is a fixed point
+of it (in coordinates that move with the stage), and is stable when the
+spectral radius of the map's Jacobian there is below 1.
+
+Here the map is the tick loop's own (``ticks.advance`` over one period, on
+copies of the engine's arrays), with the heads' noise off, the ADC's
+quantisation off (a 6 nm step would hide the derivatives) and a tight contact
+tolerance; the fixed point is found by Newton's method on the map, and the
+Jacobian by central differences.  It holds whatever the components do inside
+a period (the piezo's dynamics, the filters, the loop's delay), because it is
+the code that runs them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SolverError
+from ..instrument.daq import DQ_BITS
+from .layout import (
+    E_CMD,
+    E_DL,
+    E_DN,
+    E_EXT,
+    E_FNMEAS,
+    MANUAL,
+    MD_CONTACT,
+    MD_IDEAL,
+    MD_PHASE,
+    N_CH,
+    SLIDING,
+    ST_RTOL,
+)
+from .ticks import State, advance
+
+#: the state carried from one sample to the next (the stage's absolute position is not: nothing
+#: in sliding depends on it)
+CARRIED = (
+    ("y", slice(0, 3)),
+    ("pz", slice(0, 2)),
+    ("ctl", slice(0, 2)),
+    ("filt", slice(None)),
+    ("es", [E_FNMEAS, E_CMD, E_EXT, E_DL, E_DN]),
+)
+#: with an ideal loop the piezo and the controller do not move: what is left
+CARRIED_IDEAL = (("y", slice(0, 3)), ("filt", slice(None)), ("es", [E_FNMEAS, E_DL, E_DN]))
+
+
+@dataclass
+class Linearisation:
+    state: np.ndarray  # the fixed point (the carried state)
+    jacobian: np.ndarray  # of the one-period map there
+    eigenvalues: np.ndarray
+    spectral_radius: float
+    period_s: float  # the sample period
+    residual: float  # |F(s) - s| / |s| at the fixed point
+    channels: dict | None = None  # what the instrument measures there (channel -> value)
+    engine: object = None  # the engine it was found on (sliding, at that load)
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0
+
+    def continuous_rates(self) -> np.ndarray:
+        """``log(mu) / T``: what the eigenvalues of the map mean as growth rates (1/s), for those
+        the differences resolve (|mu| > 1e-6: faster modes decay within a period)."""
+        mu = self.eigenvalues.astype(complex)
+        return np.log(mu[np.abs(mu) > 1e-6]) / self.period_s
+
+    def dominant(self) -> complex:
+        """The continuous rate of the map's largest eigenvalue (1/s): its real part is the growth
+        rate, its imaginary part 2 pi times the frequency."""
+        mu = complex(self.eigenvalues[np.argmax(np.abs(self.eigenvalues))])
+        return complex(np.log(mu) / self.period_s)
+
+
+class PeriodMap:
+    """The tick loop over one period, on copies of an engine's arrays."""
+
+    def __init__(self, eng, rtol: float = 1e-11, step: float = 1e-4):
+        self.eng = eng
+        self.step = step  # central differences' step, relative to each component's scale
+        c = eng._c  # noqa: SLF001 - the engine package's own facade
+        dq = c.dq.copy()
+        dq[DQ_BITS] = 52.0  # the ADC without its steps
+        st = c.st.copy()
+        st[ST_RTOL] = rtol
+        self.c = c._replace(dq=dq, st=st, k=c.k.copy())
+        self.base = State(*(a.copy() for a in eng._s))  # noqa: SLF001
+        self.carried = CARRIED_IDEAL if self.base.md[MD_IDEAL] == 1 else CARRIED
+        self.zero = np.zeros(1)
+        self.out = np.empty((1, N_CH))
+
+    def get(self, s: State) -> np.ndarray:
+        return np.concatenate(
+            [np.atleast_1d(getattr(s, name)[idx]).astype(float) for name, idx in self.carried]
+        )
+
+    def _set(self, s: State, x: np.ndarray):
+        i = 0
+        for name, idx in self.carried:
+            arr = getattr(s, name)
+            n = np.atleast_1d(arr[idx]).size
+            arr[idx] = x[i : i + n]
+            i += n
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        s = State(*(a.copy() for a in self.base))
+        self._set(s, x)
+        c = self.c._replace(k=self.c.k.copy())
+        w = self.eng._w  # noqa: SLF001
+        done = advance(1, s, c, w, self.zero, self.zero, self.out)
+        if done != 1 or s.md[MD_CONTACT] != 1:
+            raise SolverError(
+                "the one-period map left steady sliding (the tip lost contact or a step failed)"
+            )
+        return self.get(s)
+
+    def outputs(self, x: np.ndarray) -> dict:
+        """The channels of the sample the map ends on, from state ``x``."""
+        from .layout import CHANNELS
+
+        self(x)
+        return {name: float(self.out[0, i]) for i, name in enumerate(CHANNELS)}
+
+    def jacobian(self, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        n = x.size
+        J = np.empty((n, n))
+        for j in range(n):
+            h = self.step * scale[j]
+            e = np.zeros(n)
+            e[j] = h
+            J[:, j] = (self(x + e) - self(x - e)) / (2 * h)
+        return J
+
+
+def linearise(eng, x0: np.ndarray | None = None, newton: int = 20) -> Linearisation:
+    """The instrument's steady sliding and its linear stability, for an engine that slides.
+
+    ``eng`` must be in its sliding phase at its drive speed; Newton's method on the map finds
+    the fixed point from ``x0`` (default: the engine's present state), even where it is
+    unstable and a run would leave it: start it from a nearby fixed point (see
+    :func:`scan`), or from a state the engine reached by sliding where it is stable."""
+    if int(eng._s.md[MD_PHASE]) != SLIDING:  # noqa: SLF001
+        raise SolverError("linearise needs an engine that slides (run it past the landing and the dwell)")
+    pm = PeriodMap(eng)
+    x = pm.get(pm.base) if x0 is None else np.array(x0, dtype=float)
+    scale = np.maximum(np.abs(x), floors(pm.carried))
+    J = pm.jacobian(x, scale)
+    res = np.inf
+    for it in range(newton):  # Newton's chord method, the Jacobian renewed when it converges slowly
+        f = pm(x) - x
+        r = float(np.max(np.abs(f) / scale))
+        if r < 1e-10 or (r > 0.5 * res and r < 1e-8):
+            break  # converged, or at the floor the integration's tolerance sets
+        if r > 0.25 * res and it:
+            J = pm.jacobian(x, scale)
+        res = r
+        x = x + np.linalg.lstsq(J - np.eye(x.size), -f, rcond=None)[0]
+    J = pm.jacobian(x, scale)
+    mu = np.linalg.eigvals(J)
+    res = float(np.max(np.abs(pm(x) - x) / scale))
+    if not res < 1e-6:
+        raise SolverError(f"no steady sliding found near the start (Newton's residual {res:.1e})")
+    lin = Linearisation(x, J, mu, float(np.max(np.abs(mu))), 1.0 / eng.sample_rate, res)
+    lin.channels = pm.outputs(x)
+    lin.engine = eng
+    return lin
+
+
+def scan(scene, forces, settle_s: float = 40.0) -> list:
+    """The instrument's linearisation at each normal force of ``forces`` (ascending), by
+    continuation: the scene slides ``settle_s`` s at a stable load (half the smallest), and each
+    fixed point starts Newton's method for the next."""
+    forces = sorted(float(f) for f in forces)
+    start = min(forces) * 0.5
+    eng = scene.engine()
+    eng.set_setpoint(start)
+    steps = int(round(settle_s * eng.sample_rate))
+    eng.advance(steps)
+    x = None
+    out = []
+    load = start
+    for fn in forces:
+        # small steps in the load keep Newton's start inside its basin
+        for f in np.geomspace(load, fn, max(2, int(np.ceil(np.log(fn / load) / np.log(1.1))) + 1))[1:]:
+            eng.set_setpoint(float(f))
+            lin = linearise(eng, x)
+            x = lin.state
+        load = fn
+        out.append(lin)
+    return out
+
+
+def boundary(scene, low: float = 0.2e-3, high: float = 0.15, rtol: float = 1e-3, settle_s: float = 40.0):
+    """The lowest normal force (N) at which the instrument's steady sliding is unstable, at the
+    scene's drive speed; None if it is stable up to ``high``.  Continuation upward in steps of
+    10% from ``low`` (where it slides steadily) to bracket ``rho = 1``, then bisection in log F_n
+    (each step's Newton starts from the nearest fixed point) to ``rtol``."""
+    eng = scene.engine()
+    eng.set_setpoint(low)
+    eng.advance(int(round(settle_s * eng.sample_rate)))
+    lin = linearise(eng)
+    if not lin.stable:
+        raise SolverError(f"steady sliding is already unstable at {low:g} N: lower the start")
+    f_lo, x_lo = low, lin.state
+    f = low
+    while True:
+        f = min(f * 1.1, high)
+        eng.set_setpoint(f)
+        lin = linearise(eng, x_lo)
+        if not lin.stable:
+            f_hi, x_hi = f, lin.state
+            break
+        f_lo, x_lo = f, lin.state
+        if f >= high:
+            return None
+    while f_hi / f_lo - 1 > rtol:
+        mid = math.sqrt(f_lo * f_hi)
+        eng.set_setpoint(mid)
+        lin = linearise(eng, x_lo)
+        if lin.stable:
+            f_lo, x_lo = mid, lin.state
+        else:
+            f_hi, x_hi = mid, lin.state
+    del x_hi
+    return math.sqrt(f_lo * f_hi)
+
+
+#: the plant of the normal-force loop: the carried state less the controller's, the command an input
+PLANT = (
+    ("y", slice(0, 3)),
+    ("pz", slice(0, 2)),
+    ("filt", slice(None)),
+    ("es", [E_FNMEAS, E_EXT, E_DL, E_DN]),
+)
+
+
+@dataclass
+class Loop:
+    """The normal-force loop at steady sliding: the plant from the piezo command to the measured
+    normal force (a linear map of one period, ``x' = A x + B u``, ``F_n = C x'``, which the next
+    period's controller reads) and the digital PI."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    gain: float  # m/N
+    integral_time: float  # s
+    period_s: float
+
+    def controller(self, z):
+        """The PI as the tick loop runs it: u_k = K_p (e_k + I_k + e_k T / T_i), I_k += e_k T / T_i."""
+        return self.gain * (1.0 + (self.period_s / self.integral_time) * z / (z - 1.0))
+
+    def plant(self, z):
+        n = self.A.shape[0]
+        return np.array(
+            [(self.C @ np.linalg.solve(zz * np.eye(n) - self.A, self.B)).item() for zz in np.atleast_1d(z)]
+        )
+
+    def open_loop(self, f_hz):
+        z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * self.period_s)
+        return self.controller(z) * self.plant(z)
+
+    def margins(self, f_min: float = 0.01) -> dict:
+        """Gain and phase margins, the crossover and the closed loop's -3 dB bandwidth (Hz)."""
+        f = np.geomspace(f_min, 0.499 / self.period_s, 4000)
+        L = self.open_loop(f)
+        mag = np.abs(L)
+        phase = np.unwrap(np.angle(L))
+        out = {
+            "crossover_Hz": None,
+            "phase_margin_deg": None,
+            "gain_margin_dB": None,
+            "phase_crossover_Hz": None,
+        }
+        down = np.nonzero((mag[:-1] >= 1) & (mag[1:] < 1))[0]
+        if down.size:
+            i = down[0]
+            fc = _interp_log(f, np.log(mag), i, 0.0)
+            out["crossover_Hz"] = fc
+            out["phase_margin_deg"] = 180.0 + float(np.degrees(np.interp(np.log(fc), np.log(f), phase)))
+        # the phase crossover: -180 degrees (mod 360) after the gain crossover
+        ph = np.degrees(phase)
+        crossings = np.nonzero((ph[:-1] > -180.0) & (ph[1:] <= -180.0))[0]
+        if crossings.size:
+            i = crossings[0]
+            fp = _interp_log(f, ph, i, -180.0)
+            out["phase_crossover_Hz"] = fp
+            out["gain_margin_dB"] = -20 * float(np.log10(np.interp(np.log(fp), np.log(f), mag)))
+        T = np.abs(L / (1 + L))
+        bw = np.nonzero(T < 10 ** (-3 / 20) * T[0])[0]
+        out["bandwidth_Hz"] = float(f[bw[0]]) if bw.size else None
+        return out
+
+    def step(self, n: int) -> np.ndarray:
+        """The closed loop's measured-F_n response to a unit setpoint step, sample by sample."""
+        x = np.zeros(self.A.shape[0])
+        integ = 0.0
+        y = np.empty(n)
+        fmeas = 0.0
+        r = self.period_s / self.integral_time
+        for k in range(n):
+            e = 1.0 - fmeas
+            integ += e * r
+            u = self.gain * (e + integ)
+            x = self.A @ x + self.B[:, 0] * u
+            fmeas = float((self.C @ x).item())
+            y[k] = fmeas
+        return y
+
+
+def _interp_log(f, v, i, target):
+    lf = np.log(f)
+    t = (target - v[i]) / (v[i + 1] - v[i])
+    return float(np.exp(lf[i] + t * (lf[i + 1] - lf[i])))
+
+
+def loop(scene, settle_s: float = 40.0) -> tuple[Loop, Linearisation]:
+    """The normal-force loop of the scene's instrument at its steady sliding (the fixed point of
+    :func:`scan`), the plant by central differences of the tick loop with the loop open (the piezo
+    driven by the command, as in ``move_piezo``)."""
+    from ..instrument.controller import LOOP_GAIN, LOOP_TI
+
+    lin = scan(scene, [scene.normal_force], settle_s)[0]
+    eng = lin.engine  # sliding at the load: its stage at the drive speed
+    pm = PeriodMap(eng)
+    pm._set(pm.base, lin.state)  # noqa: SLF001 - the closed loop's fixed point
+    pm.base.md[MD_PHASE] = MANUAL
+    pm.base.md[MD_CONTACT] = 1
+    plant = _OpenLoop(pm)
+    x0 = plant.get(pm.base)
+    u0 = float(pm.base.es[E_CMD])
+    scale = np.maximum(np.abs(x0), floors(PLANT))
+    n = x0.size
+    A = np.empty((n, n))
+    for j in range(n):
+        h = pm.step * scale[j]
+        e = np.zeros(n)
+        e[j] = h
+        A[:, j] = (plant(x0 + e, u0) - plant(x0 - e, u0)) / (2 * h)
+    hu = pm.step * max(abs(u0), 1e-9)
+    B = ((plant(x0, u0 + hu) - plant(x0, u0 - hu)) / (2 * hu)).reshape(n, 1)
+    C = np.zeros((1, n))
+    C[0, plant.index_fn] = 1.0
+    cp = eng._c.cp  # noqa: SLF001
+    return Loop(A, B, C, float(cp[LOOP_GAIN]), float(cp[LOOP_TI]), 1.0 / eng.sample_rate), lin
+
+
+class _OpenLoop:
+    """The period map with the loop open: the plant's state and the command as its input."""
+
+    def __init__(self, pm: PeriodMap):
+        self.pm = pm
+        i = 0
+        for name, idx in PLANT:
+            size = np.atleast_1d(getattr(pm.base, name)[idx]).size
+            if name == "es":
+                self.index_fn = i  # E_FNMEAS comes first among the es entries
+            i += size
+
+    def get(self, s: State) -> np.ndarray:
+        return np.concatenate([np.atleast_1d(getattr(s, name)[idx]).astype(float) for name, idx in PLANT])
+
+    def __call__(self, x: np.ndarray, u: float) -> np.ndarray:
+        pm = self.pm
+        s = State(*(a.copy() for a in pm.base))
+        i = 0
+        for name, idx in PLANT:
+            arr = getattr(s, name)
+            n = np.atleast_1d(arr[idx]).size
+            arr[idx] = x[i : i + n]
+            i += n
+        s.es[E_CMD] = u
+        done = advance(1, s, pm.c._replace(k=pm.c.k.copy()), pm.eng._w, pm.zero, pm.zero, pm.out)  # noqa: SLF001
+        if done != 1:
+            raise SolverError("the open loop's period map failed")
+        return self.get(s)
+
+
+#: the smallest scale of each carried component (what a difference step is relative to where the
+#: component sits near zero): the tip's deflection and speed, the depth, the piezo, the controller,
+#: the filters (V), the measured force and the deflections
+FLOORS = {
+    "y": (1e-6, 1e-6, 1e-8),
+    "pz": (1e-8, 1e-6),
+    "ctl": (1e-6, 1e-8),
+    "filt": (1e-3,) * 6,
+    "es": {E_FNMEAS: 1e-6, E_CMD: 1e-8, E_EXT: 1e-8, E_DL: 1e-8, E_DN: 1e-8},
+}
+
+
+def floors(layout) -> np.ndarray:
+    out = []
+    for name, idx in layout:
+        f = FLOORS[name]
+        if name == "es":
+            out += [f[i] for i in idx]
+        else:
+            n = len(range(*idx.indices(len(f)))) if isinstance(idx, slice) else len(idx)
+            out += list(f[:n])
+    return np.array(out)
+
+
+__all__ = ["linearise", "Linearisation", "PeriodMap", "CARRIED", "scan", "boundary", "loop", "Loop"]
