@@ -127,3 +127,16 @@ def test_the_loops_crossover_and_margin_agree_with_a_measured_sine_response():
     assert abs(measured_L) == pytest.approx(1.0, rel=0.1)  # |L| = 1 at the predicted crossover
     measured_pm = 180.0 + np.degrees(np.angle(measured_L))
     assert measured_pm == pytest.approx(m["phase_margin_deg"], rel=0.1)
+
+
+def test_the_instrument_map_lies_above_eq26(tmp_path):
+    out = tmp_path / "map.csv"
+    cmd = [sys.executable, "-m", "lfa_sim.cli", "stability-map", "--scene", "fig6", "--drive-speed-range"]
+    cmd += ["1e-5:3e-5", "--points", "2x2", "--family", "loop.gain=5e-5,2e-4", "--out", str(out), "--json"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    slow, fast = (np.array(b) for b in res["boundaries_N"])
+    eq26 = np.array(res["eq26_boundary_N"])
+    assert np.all(fast < slow) and np.all(eq26 < fast)  # the faster loop nearer the ideal one
+    assert len(out.read_text().splitlines()) == 1 + 4

@@ -118,18 +118,7 @@ def _instrument_boundary(args) -> int:
     from ..engine import linear
 
     speeds = number_list(args.drive_speed, "drive_speed")
-    family = [None]
-    fname = None
-    if args.family:
-        fname, _, vals = args.family.partition("=")
-        fname = fname.strip()
-        if fname not in schema.VALUES or not vals:
-            raise ParameterError(
-                "--family", args.family, "SECTION.KEY=V1,V2,... of the scene, e.g. loop.gain=5e-5,2e-4"
-            )
-        family = [x.strip() for x in vals.split(",") if x.strip()]
-        for x in family:
-            schema.VALUES[fname].check(x, text=True, name=fname)
+    fname, family = _scene_family(args.family)
     rows = []
     for member in family:
         extra = [] if member is None else [f"{fname}={member}"]
@@ -302,9 +291,91 @@ def _parse_family(text: str | None):
     return name, number_list(values, name)
 
 
+def _instrument_map(args) -> int:
+    """The instrument's boundary over a range of drive speeds (one curve per --family value),
+    drawn over Eq. (26)'s for the scene's nominal contact, or written as a table."""
+    from ..engine import linear
+    from ..physics import stability
+
+    vrange = value_range(args.drive_speed_range, "drive_speed", (2e-6, 1e-4))
+    nv, _ = _grid(args.points if args.points != "400x300" else "8x2")
+    out = args.out
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".png", ".csv", ".svg", ".pdf"):
+        raise ParameterError("--out", out, "a file name ending in .png, .svg, .pdf or .csv")
+    fname, family = _scene_family(args.family)
+    speeds = np.geomspace(*vrange, nv)
+    t0 = time.perf_counter()
+    curves = []
+    for member in family:
+        extra = [] if member is None else [f"{fname}={member}"]
+        fb = []
+        for v in speeds:
+            sc = _scene_of(argparse.Namespace(scene=args.scene, set=args.set, drive_speed=float(v)), extra)
+            b = linear.boundary(sc)
+            fb.append(np.nan if b is None else b)
+        curves.append((member, np.array(fb)))
+    sc = _scene_of(argparse.Namespace(scene=args.scene, set=args.set))
+    eq26, _ = stability.stability_boundary(sc.contact, speeds)
+    elapsed = time.perf_counter() - t0
+    if ext == ".csv":
+        import csv
+
+        with open(out, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["drive_speed_m_s", fname or "scene", "instrument_boundary_N", "eq26_boundary_N"])
+            for member, fb in curves:
+                for v, b, e in zip(speeds, fb, eq26):
+                    w.writerow(
+                        [f"{v:.6g}", member if member is not None else args.scene, f"{b:.6g}", f"{e:.6g}"]
+                    )
+    else:
+        from ..plots import _plt
+
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+        for k, (member, fb) in enumerate(curves):
+            label = f"instrument, {fname} = {member}" if member is not None else f"instrument ({sc.name})"
+            ax.plot(speeds * 1e6, fb * 1e3, "o-", color=f"C{k}", label=label)
+        ax.plot(speeds * 1e6, eq26 * 1e3, "k--", label="Eq. (26), ideal loop")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("drive speed $v_s$ (µm/s)")
+        ax.set_ylabel("lowest unstable $F_n$ (mN)")
+        ax.set_title("steady sliding below each curve, stick-slip above", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out)
+        plt.close(fig)
+    payload = {"out": out, "speeds_m_s": speeds.tolist(), "family": fname, "seconds": elapsed,
+               "boundaries_N": [[None if np.isnan(b) else float(b) for b in fb] for _, fb in curves],
+               "eq26_boundary_N": [float(e) for e in eq26]}  # fmt: skip
+    emit(
+        args,
+        payload,
+        f"wrote {out}: the instrument's boundary at {nv} speeds x {len(curves)} in {elapsed:.1f} s",
+    )
+    return 0
+
+
+def _scene_family(text):
+    if not text:
+        return None, [None]
+    name, _, vals = text.partition("=")
+    name = name.strip()
+    if name not in schema.VALUES or not vals:
+        raise ParameterError("--family", text, "SECTION.KEY=V1,V2,... of the scene, e.g. loop.gain=5e-5,2e-4")
+    family = [x.strip() for x in vals.split(",") if x.strip()]
+    for x in family:
+        schema.VALUES[name].check(x, text=True, name=name)
+    return name, family
+
+
 def cmd_map(args) -> int:
     from ..physics import stability
 
+    if args.scene:
+        return _instrument_map(args)
     base = model_params(args)
     vrange = value_range(args.drive_speed_range, "drive_speed", (1e-8, 1e-3))
     frange = value_range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
@@ -432,9 +503,11 @@ def register(sub) -> None:
     m.add_argument(
         "--family",
         metavar="NAME=V1,V2,...",
-        help="draw one boundary per value of a model parameter, e.g. k_l=8,137,1000",
+        help="draw one boundary per value of a model parameter, e.g. k_l=8,137,1000 (with --scene: of a "
+        "scene value, e.g. loop.gain=5e-5,2e-4)",
     )
     m.add_argument("--out", required=True, help="output file: .png/.svg/.pdf picture or .csv table")
+    _add_scene(m)
     add_model_set(m)
     m.set_defaults(func=cmd_map)
 
