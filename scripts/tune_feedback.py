@@ -77,6 +77,7 @@ def report(rows, predicted, a):
                 f"crossover {m['crossover_Hz'] or float('nan'):.3g} Hz, "
                 f"phase margin {m['phase_margin_deg'] or float('nan'):.0f} deg, "
                 f"gain margin {m['gain_margin_dB'] or float('inf'):.3g} dB, "
+                f"noise on true F_n {m['noise_on_true_normal_force_N'] * 1e6:.3g} uN, "
                 + (f"stick-slip above {b * 1e3:.3g} mN" if b else "steady up to 0.15 N")
             )
         print(f"gain {r[0]:.2g} m/N, T_i {r[1] * 1e3:.3g} ms: rise {r[2] * 1e3:.3g} ms, "

@@ -32,6 +32,36 @@ def test_with_an_ideal_loop_the_map_has_eq26s_eigenvalues():
     assert lin.residual < 1e-6 and lin.stable == bool(stability.is_stable(p, fn, sc.drive_speed))
 
 
+def test_the_analytic_ideal_map_has_eq26s_eigenvalues_to_1e9():
+    for fn in (1e-3, 2e-3):  # stable and unstable
+        sc = scenes.with_overrides(scenes.load("fig6"), ["loop.ideal=true", f"operating.normal_force={fn}"])
+        lin = linear.scan(sc, [fn])[0]
+        rates = np.log(np.linalg.eigvals(linear.analytic_ideal(lin)).astype(complex)) / lin.period_s
+        eng = lin.engine
+        p = eng.contact.with_(
+            k_l=1.0 / eng.true.springs.compliance()[1, 1], law=material.law(eng.contact.law).smooth
+        )
+        for z in stability.eigenvalues(p, fn, sc.drive_speed):
+            if abs(z) * lin.period_s < 1:  # (the fast one decays to e^-34 within a period: below roundoff)
+                assert np.min(np.abs(rates - z)) / abs(z) < 1e-9
+
+
+@pytest.mark.parametrize("fn", [1e-3, 3e-3, 4e-3])
+def test_the_analytic_map_is_the_tick_loops(fn):
+    """The map derived term by term against central differences of the tick loop's own map."""
+    sc = scenes.with_overrides(scenes.load("fig6"), [f"operating.normal_force={fn}"])
+    lin = linear.scan(sc, [fn])[0]
+    M = linear.analytic(lin)
+    J = lin.jacobian
+    assert max(abs(np.linalg.eigvals(M))) == pytest.approx(lin.spectral_radius, abs=1e-6)
+    # entry by entry where the differences are sound: the columns of the states that sit away from
+    # zero (a perturbation of a state at zero, such as the tip's speed relative to the stage,
+    # meets the stepper's own step-size choices)
+    for col in (0, 2, 5, 13, 15):
+        scale = np.abs(J[:, col]).max()
+        assert np.max(np.abs(M[:, col] - J[:, col])) < 1e-3 * scale, col
+
+
 def regime(sc, fn, seconds=200.0):
     eng = scenes.with_overrides(sc, [f"operating.normal_force={fn}"]).engine()
     keep = ("lateral_force", "stage_position", "flags")
@@ -140,3 +170,22 @@ def test_the_instrument_map_lies_above_eq26(tmp_path):
     eq26 = np.array(res["eq26_boundary_N"])
     assert np.all(fast < slow) and np.all(eq26 < fast)  # the faster loop nearer the ideal one
     assert len(out.read_text().splitlines()) == 1 + 4
+
+
+@pytest.mark.parametrize("gain", [5e-5, 2e-4])
+def test_the_noise_a_gain_puts_on_the_normal_force_is_predicted(gain):
+    from lfa_sim.instrument.springs import K_NL, K_NN
+
+    white = [f"heads.{h}.{n}=0" for h in ("lateral", "normal") for n in ("pink_noise", "drift")]
+    sc = scenes.with_overrides(
+        scenes.load("fig6"), ["operating.normal_force=1e-3", f"loop.gain={gain}", *white]
+    )
+    loop, _ = linear.loop(sc)
+    kn, true = sc.nominal.springs.pack_stiffness(), sc.true
+    sigma = np.hypot(kn[K_NN] * true.normal_head.white_noise, kn[K_NL] * true.lateral_head.white_noise)
+    on_measured, on_true = loop.noise(sigma)
+    eng = sc.engine()
+    eng.advance(400_000)
+    d = eng.advance(200_000).data
+    assert np.std(d["normal_force"]) == pytest.approx(on_measured, rel=0.1)  # (the ADC's steps add a little)
+    assert np.std(d["true_normal_force"]) == pytest.approx(on_true, rel=0.15)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 
@@ -43,6 +44,11 @@ def _instrument_steady(args) -> int:
     lin = linear.scan(sc, [fn])[0]
     lam = lin.dominant()
     ch = lin.channels
+    try:
+        M = linear.analytic_ideal(lin) if sc.nominal.loop.ideal else linear.analytic(lin)
+        rho_a = float(np.max(np.abs(np.linalg.eigvals(M))))
+    except Exception:  # noqa: BLE001 - a component the derivation does not take (creep, hysteresis)
+        rho_a = None
     payload = {
         "model": "instrument",
         "scene": sc.name,
@@ -55,6 +61,7 @@ def _instrument_steady(args) -> int:
         ],
         "eigenvalue_units": "1/s",
         "spectral_radius": lin.spectral_radius,
+        "spectral_radius_analytic": rho_a,
         "stable": bool(lin.stable),
         "growth_rate_1_s": lam.real,
         "frequency_Hz": abs(lam.imag) / (2 * np.pi),
@@ -64,7 +71,8 @@ def _instrument_steady(args) -> int:
         f"the instrument ({sc.name}) in steady sliding at F_n = {fn:.4g} N, v_s = {vs:.4g} m/s",
         f"  friction force      {ch['lateral_force']:.4g} N (measured)",
         f"  penetration depth   {ch['true_depth']:.4g} m",
-        f"  spectral radius of the one-period map  {lin.spectral_radius:.8f}",
+        f"  spectral radius of the one-period map  {lin.spectral_radius:.8f}"
+        + ("" if rho_a is None else f" (derived: {rho_a:.8f})"),
         f"  its slowest mode: growth {lam.real:.4g} 1/s at {abs(lam.imag) / (2 * np.pi):.4g} Hz",
         f"  steady sliding is   {'STABLE' if lin.stable else 'UNSTABLE (stick-slip expected)'}",
     ]
@@ -148,6 +156,14 @@ def cmd_loop(args) -> int:
         raise ParameterError("--out", args.out, "a picture file: .png, .svg or .pdf")
     L, lin = linear.loop(sc)
     m = L.margins()
+    # the heads' white noise as force on the measured F_n: the normal head's through K_nn, the
+    # lateral one's through K_nl (the nominal stiffness the instrument computes F_n with)
+    from ..instrument.springs import K_NL, K_NN
+
+    kn = sc.nominal.springs.pack_stiffness()
+    true = sc.true
+    sigma = math.hypot(kn[K_NN] * true.normal_head.white_noise, kn[K_NL] * true.lateral_head.white_noise)
+    on_measured, on_true = L.noise(sigma)
     payload = {
         "scene": sc.name,
         "normal_force_N": sc.normal_force,
@@ -157,6 +173,9 @@ def cmd_loop(args) -> int:
         **m,
         "sliding_stable": bool(lin.stable),
         "spectral_radius": lin.spectral_radius,
+        "head_noise_as_force_N": sigma,
+        "noise_on_measured_normal_force_N": on_measured,
+        "noise_on_true_normal_force_N": on_true,
         "slip_excursion": None,
         "slip_excursion_note": SLIP_NOTE,
     }
@@ -172,6 +191,9 @@ def cmd_loop(args) -> int:
         f"  gain margin      {fmt(m['gain_margin_dB'], 'dB', 3)}"
         + ("" if m["phase_crossover_Hz"] is None else f" (at {m['phase_crossover_Hz']:.4g} Hz)"),
         f"  bandwidth        {fmt(m['bandwidth_Hz'], 'Hz')} (closed loop, -3 dB)",
+        f"  the heads' white noise ({sigma * 1e6:.3g} uN rms per sample as force): "
+        f"{on_measured * 1e6:.3g} uN rms on the measured F_n, {on_true * 1e6:.3g} uN rms on the true F_n "
+        "(1/f noise and drift not counted)",
         f"  steady sliding   {'stable' if lin.stable else 'UNSTABLE'} "
         f"(spectral radius {lin.spectral_radius:.8f})"
         + (

@@ -303,6 +303,16 @@ class Loop:
         out["bandwidth_Hz"] = float(f[bw[0]]) if bw.size else None
         return out
 
+    def noise(self, sigma_force: float, n: int = 1 << 14) -> tuple[float, float]:
+        """The rms the loop leaves of white noise of ``sigma_force`` (N rms per sample) added to the
+        measured normal force (the heads' white noise): ``(on the measured F_n, on the true F_n)``,
+        from the sensitivity S = 1/(1+L) and the complementary T = L/(1+L) over the unit circle."""
+        f = (np.arange(n) + 0.5) / (2 * n) / self.period_s  # 0 .. Nyquist
+        L = self.open_loop(f)
+        s2 = np.mean(np.abs(1.0 / (1.0 + L)) ** 2)
+        t2 = np.mean(np.abs(L / (1.0 + L)) ** 2)
+        return float(sigma_force * math.sqrt(s2)), float(sigma_force * math.sqrt(t2))
+
     def step(self, n: int) -> np.ndarray:
         """The closed loop's measured-F_n response to a unit setpoint step, sample by sample."""
         x = np.zeros(self.A.shape[0])
@@ -412,4 +422,173 @@ def floors(layout) -> np.ndarray:
     return np.array(out)
 
 
-__all__ = ["linearise", "Linearisation", "PeriodMap", "CARRIED", "scan", "boundary", "loop", "Loop"]
+__all__ = [
+    "linearise",
+    "Linearisation",
+    "PeriodMap",
+    "CARRIED",
+    "scan",
+    "boundary",
+    "loop",
+    "Loop",
+    "analytic",
+    "analytic_ideal",
+]
+
+
+def analytic(lin: Linearisation) -> np.ndarray:
+    """The one-period map's Jacobian at ``lin``'s fixed point, derived term by term (the order of
+    :data:`CARRIED`), to check the differences against and to take their place where they are not
+    fine enough.  Within one period the tick loop is: the PI on the last measured force; the
+    piezo's exact zero-order-hold step; the sprung contact integrated with the piezo position
+    moving linearly from the old extension to the new (here: the variational equations, exactly,
+    by the exponential of the contact's Jacobian augmented with that ramp); the heads' S-curves at
+    the analog points (their slopes at the fixed point); the anti-alias biquads stepped at each
+    point; the nominal S-curves inverted and the nominal stiffness matrix.  The ADC's steps, the
+    noise, the end stops and the slew limit are off or inactive at steady sliding."""
+    from scipy.linalg import expm
+
+    from ..instrument.controller import LOOP_GAIN, LOOP_TI
+    from ..instrument.daq import DQ_A1, DQ_A2, DQ_B0, DQ_B1, DQ_B2, DQ_OVERSAMPLING
+    from ..instrument.heads import (
+        HEAD_OFFSET,
+        HEAD_PEAK,
+        HEAD_S,
+        HV_NOMINAL_LATERAL,
+        HV_NOMINAL_NORMAL,
+        HV_TRUE_LATERAL,
+        HV_TRUE_NORMAL,
+        scurve_and_slope,
+    )
+    from ..instrument.piezo import (
+        PV_CREEP,
+        PV_G_U,
+        PV_G_V,
+        PV_HYST,
+        PV_PHI_UU,
+        PV_PHI_UV,
+        PV_PHI_VU,
+        PV_PHI_VV,
+    )
+    from ..instrument.springs import K_LL, K_LN, K_NL, K_NN
+    from ..physics.parameters import I_ETA, I_KLN, I_KNN, I_L, I_M, I_R, I_TA, I_U0, I_UDOT
+    from ..physics.systems import sprung_jacobian
+    from .layout import ST_MONITOR, ST_SURFACE
+
+    eng = lin.engine
+    c = eng._c  # noqa: SLF001
+    if eng._s.md[MD_IDEAL] == 1:  # noqa: SLF001
+        raise SolverError("analytic() is for the finite loop (an ideal loop's map is Eq. 26's exp(J T))")
+    if c.pv[PV_CREEP] > 0 or c.pv[PV_HYST] > 0:
+        raise SolverError("analytic() does not take the piezo's creep or hysteresis")
+    x = lin.state
+    T = 1.0 / eng.sample_rate
+    q = int(c.dq[DQ_OVERSAMPLING])
+    x1, x2, z = x[0], x[1], x[2]
+    fn_i, cmd_i, ext_i, dl_i, dn_i = 13, 14, 15, 16, 17
+    e_star = x[ext_i]
+    surface = c.st[ST_SURFACE]
+    n = x.size
+    M = np.zeros((n, n))
+    # 1. the PI: e = F_set - F_meas; I' = I + e T/Ti; u = Kp (e + I')
+    kp, ti = c.cp[LOOP_GAIN], c.cp[LOOP_TI]
+    d_cmd = np.zeros(n)
+    d_cmd[5] = kp
+    d_cmd[fn_i] = -kp * (1.0 + T / ti)
+    M[5, 5] = 1.0
+    M[5, fn_i] = -T / ti
+    M[6] = d_cmd
+    M[cmd_i] = d_cmd
+    # 2. the piezo
+    pv = c.pv
+    d_pu = np.zeros(n)
+    d_pu[3], d_pu[4] = pv[PV_PHI_UU], pv[PV_PHI_UV]
+    d_pu += pv[PV_G_U] * d_cmd
+    d_pv = np.zeros(n)
+    d_pv[3], d_pv[4] = pv[PV_PHI_VU], pv[PV_PHI_VV]
+    d_pv += pv[PV_G_V] * d_cmd
+    M[3], M[4] = d_pu, d_pv
+    d_enew = d_pu  # the extension is the linear part's
+    M[ext_i] = d_enew
+    d_eold = np.zeros(n)
+    d_eold[ext_i] = 1.0
+    # 3. the contact, with u(tau) = e_old + (e_new - e_old) tau / T - surface
+    k = c.k.copy()
+    k[I_U0], k[I_UDOT], k[I_TA] = e_star - surface, 0.0, 0.0
+    j10, j11, j12, j20, j21, j22 = sprung_jacobian(0.0, x1, x2, z, k)
+    cz = (k[I_L] / k[I_ETA]) / (2.0 * math.pi * k[I_R] * z)
+    A = np.zeros((5, 5))
+    A[0, 1] = 1.0
+    A[1, :3] = j10, j11, j12
+    A[2, :3] = j20, j21, j22
+    A[1, 3] = k[I_KLN] / k[I_M]  # the piezo position through the springs
+    A[2, 3] = cz * k[I_KNN]
+    A[3, 4] = 1.0  # u' = u_dot
+    d_udot = (d_enew - d_eold) / T
+    y_at = []
+    for j in range(q):
+        phi = expm(A * ((j + 1) * T / q))
+        rows = np.zeros((3, n))
+        rows[:, 0:3] = phi[:3, :3]
+        rows += np.outer(phi[:3, 3], d_eold) + np.outer(phi[:3, 4], d_udot)
+        y_at.append(rows)
+    M[0:3] = y_at[-1]
+    # 4. the heads at the analog points (true constants), the piezo monitor
+    hv = c.hv
+    off_l, off_n = hv[HV_TRUE_LATERAL + HEAD_OFFSET], hv[HV_TRUE_NORMAL + HEAD_OFFSET]
+    _, sl = scurve_and_slope(-x1 + off_l, hv[HV_TRUE_LATERAL + HEAD_S], hv[HV_TRUE_LATERAL + HEAD_PEAK])
+    _, sn = scurve_and_slope(
+        e_star - surface - z + off_n, hv[HV_TRUE_NORMAL + HEAD_S], hv[HV_TRUE_NORMAL + HEAD_PEAK]
+    )
+    pmon = c.st[ST_MONITOR]
+    inputs = {0: [], 1: [], 2: []}
+    for j in range(q):
+        th = (j + 1.0) / q
+        d_ej = d_eold + th * (d_enew - d_eold)
+        inputs[0].append(-sl * y_at[j][0])
+        inputs[1].append(sn * (d_ej - y_at[j][2]))
+        inputs[2].append(pmon * d_ej)
+    # 5. the biquads, stepped at each point (direct form II transposed)
+    dq = c.dq
+    b0, b1, b2, a1, a2 = dq[DQ_B0], dq[DQ_B1], dq[DQ_B2], dq[DQ_A1], dq[DQ_A2]
+    outs = {}
+    for ch in range(3):
+        s0 = np.zeros(n)
+        s1 = np.zeros(n)
+        s0[7 + 2 * ch] = 1.0
+        s1[8 + 2 * ch] = 1.0
+        y = None
+        for xin in inputs[ch]:
+            y = b0 * xin + s0
+            s0, s1 = b1 * xin - a1 * y + s1, b2 * xin - a2 * y
+        M[7 + 2 * ch], M[8 + 2 * ch] = s0, s1
+        outs[ch] = y
+    # 6. the nominal S-curves inverted, and the nominal stiffness matrix
+    _, nsl = scurve_and_slope(x[dl_i] + hv[HV_NOMINAL_LATERAL + HEAD_OFFSET], hv[HV_NOMINAL_LATERAL + HEAD_S],
+                              hv[HV_NOMINAL_LATERAL + HEAD_PEAK])  # fmt: skip
+    _, nsn = scurve_and_slope(x[dn_i] + hv[HV_NOMINAL_NORMAL + HEAD_OFFSET], hv[HV_NOMINAL_NORMAL + HEAD_S],
+                              hv[HV_NOMINAL_NORMAL + HEAD_PEAK])  # fmt: skip
+    d_dl = outs[0] / nsl
+    d_dn = outs[1] / nsn
+    M[dl_i], M[dn_i] = d_dl, d_dn
+    M[fn_i] = c.kn[K_NN] * d_dn + c.kn[K_NL] * d_dl
+    del K_LL, K_LN
+    return M
+
+
+def analytic_ideal(lin: Linearisation) -> np.ndarray:
+    """With an ideal loop (F_n held exactly: the reduced tier, Eq. 26), the map's contact block:
+    ``exp(J T)``, J the reduced tier's Jacobian at the fixed point, the tick loop's own kernel
+    vector (its true springs, its smooth law).  The rest of the map (the heads' filters, the
+    measured force) is driven by the contact and does not act back, so its eigenvalues are the
+    filters' own and the contact's are these."""
+    from scipy.linalg import expm
+
+    from ..physics.systems import reduced_jac
+
+    eng = lin.engine
+    if eng._s.md[MD_IDEAL] != 1:  # noqa: SLF001
+        raise SolverError("analytic_ideal() is for an ideal loop")
+    J = np.zeros((3, 3))
+    reduced_jac(0.0, np.array(lin.state[:3]), eng._c.k.copy(), J)  # noqa: SLF001
+    return expm(J / eng.sample_rate)
