@@ -214,8 +214,14 @@ class LFA:
         if err.error_class == "IsBusy" and err.field == "rate":
             time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
             return True
-        if err.error_class == "NotControlling" and own and client is not None and client == self._token:
-            # our own token refused: the lease lapsed (before the heartbeat said so)
+        inside = self._lease_depth > 0  # in a control() block: the caller believes it controls
+        if (
+            err.error_class == "NotControlling"
+            and own
+            and (inside or (client is not None and client == self._token))
+        ):
+            # our own token refused (the lease lapsed before the heartbeat said so), or a write
+            # after the loss was raised once, still inside control(): the lease is lost
             self._token = None
             self._lease_lost = None
             raise LeaseLost(f"the control lease was lost: {err.text}")

@@ -133,7 +133,8 @@ class AsyncLFA:
                 if err.error_class == "IsBusy" and err.field == "rate":
                     await asyncio.sleep(0.02)
                     continue
-                if err.error_class == "NotControlling" and token is None and client and client == self._token:
+                ours = self._lease_depth > 0 or (client and client == self._token)
+                if err.error_class == "NotControlling" and token is None and ours:
                     self._token = None
                     raise LeaseLost(f"the control lease was lost: {err.text}")
                 raise err
