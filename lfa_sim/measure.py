@@ -23,10 +23,18 @@ def regime(lateral_force: np.ndarray, sample_rate: float, whole: bool = False) -
     return oscillation(x if whole else x[x.size // 2 :], sample_rate)
 
 
+def judged_part(reg: dict, n: int, sample_rate: float) -> slice:
+    """The samples a :func:`record_regime` result judged (the end of the record), or, where it
+    judged none (undetermined), the second half: what the numbers beside a regime are taken over."""
+    if reg["judged_s"]:
+        return slice(n - int(round(reg["judged_s"] * sample_rate)), None)
+    return slice(n // 2, None)
+
+
 def normal_force_excursion(normal_force: np.ndarray, setpoint: float, whole: bool = False) -> float:
     """``max |F_n - setpoint| / setpoint`` over the second half (1) (``whole``: over all given)."""
     half = normal_force if whole else normal_force[normal_force.size // 2 :]
     return float(np.max(np.abs(half - setpoint)) / setpoint)
 
 
-__all__ = ["regime", "record_regime", "normal_force_excursion", "smooth", "detrend"]
+__all__ = ["regime", "record_regime", "judged_part", "normal_force_excursion", "smooth", "detrend"]

@@ -220,6 +220,9 @@ class Node:
             return self._handle(conn, msg, now, wall)
         except S.SecopError as exc:
             return [(conn, S.error(msg.action, msg.specifier, exc, wall))]
+        except Exception as exc:  # noqa: BLE001 - the node never dies of a line, as lfa-zmq's server
+            err = S.SecopError("InternalError", f"{type(exc).__name__}: {exc}")
+            return [(conn, S.error(msg.action, msg.specifier, err, wall))]
 
     def _split(self, spec):
         if not spec:

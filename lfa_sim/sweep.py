@@ -128,11 +128,7 @@ def _instrument(sc, duration, measure) -> dict:
     data = {k: np.concatenate(v) for k, v in parts.items()}
     reg = measure.record_regime(data, eng.sample_rate)
     n = data["lateral_force"].size
-    judged = (
-        slice(n - int(round(reg["judged_s"] * eng.sample_rate)), None)
-        if reg["judged_s"]
-        else slice(n // 2, None)
-    )
+    judged = measure.judged_part(reg, n, eng.sample_rate)
     fl, fn = data["lateral_force"][judged], data["normal_force"][judged]
     return {
         "regime": reg["regime"],
@@ -249,6 +245,11 @@ def _check(axes, o):
     n = math.prod(len(a.values) for a in axes)
     if n > MAX_POINTS:
         raise ParameterError("--grid", n, f"at most {MAX_POINTS} points")
+    seed = schema.VALUES["calibration.seed"].quantity
+    if not (isinstance(o.seed, int) and seed.low <= o.seed and o.seed + n - 1 <= seed.high):
+        raise ParameterError(
+            "--seed", o.seed, f"a whole number from {seed.low:g} (the points' seeds are it + index)"
+        )
     names = [a.name for a in axes]
     if len(set(names)) != len(names):
         raise ParameterError("--grid", ",".join(names), "each value once")

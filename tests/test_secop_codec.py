@@ -53,3 +53,15 @@ def test_the_node_describes_every_module_with_units_and_answers_without_sockets(
     assert out == [("a", S.line("reply", "normal_force:target", [7.2e-3, {"t": 1.0}]))]
     err = node.handle("a", b"do instrument:start", 0.0, 1.0)[0][1]
     assert err.startswith(b'error_do instrument:start ["IsBusy"')  # not in contact yet
+
+
+def test_a_fault_inside_the_node_is_an_error_reply_not_a_dead_server(monkeypatch):
+    node = Node(Device("fig6"))
+    node.connect("a")
+
+    def broken(module, param):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(node, "_get", broken)
+    out = node.handle("a", b"read normal_force:value", 0.0, 1.0)[0][1]
+    assert out.startswith(b'error_read normal_force:value ["InternalError"')

@@ -127,3 +127,9 @@ def test_the_command_writes_a_dataset(tmp_path):
         [sys.executable, "-m", "lfa_sim.cli", "sweep", "--grid", "x=1,2"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "--grid" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_seed_outside_the_schema_is_refused_before_any_point_runs():
+    axes = [S.parse_grid("operating.drive_speed=5e-6,28e-6")]
+    with pytest.raises(ParameterError, match="--seed"):
+        S.serial("fig6", axes, S.SweepOptions(duration=0.1, seed=-1))

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
+
+from .machine import free_port
 
 ATTACKS = {
     "garbage frames": "random bytes, 1-200 long",
@@ -30,14 +31,6 @@ ATTACKS = {
     "lease races": "lease acquire, renew and release with made-up tokens",
     "connect and close": "a new connection for every request",
 }
-
-
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _rss(pid: int) -> int:
@@ -196,7 +189,7 @@ def _bystander(endpoint: str, stop, out):
 
 
 def abuse(seconds: float = 10.0, attackers: int = 8, progress=print) -> dict:
-    p1, p2 = _free_port(), _free_port()
+    p1, p2 = free_port(), free_port()
     endpoint = f"tcp://127.0.0.1:{p1}"
     cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", "fig6", "--bind", endpoint,
            "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime"]  # fmt: skip

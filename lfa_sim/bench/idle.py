@@ -3,18 +3,11 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
 
-
-def _port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from .machine import free_port
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -30,7 +23,7 @@ def idle(seconds: float = 10.0, progress=print) -> dict:
 
     out = {}
     for speed in ("max", "realtime"):
-        p1, p2 = _port(), _port()
+        p1, p2 = free_port(), free_port()
         endpoint = f"tcp://127.0.0.1:{p1}"
         cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", "fig6", "--bind", endpoint,
                "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", speed]  # fmt: skip

@@ -17,18 +17,12 @@ def interface(seconds=600.0, scene_name="fig6", progress=print):
     (checked against the blocks it did receive), and the server's CPU use.
     """
     import multiprocessing
-    import socket
     import subprocess
     import sys
 
     from lfa_driver import LFA
 
-    def free_port():
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-        s.close()
-        return port
+    from .machine import free_port
 
     p1, p2 = free_port(), free_port()
     cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", scene_name, "--bind", f"tcp://127.0.0.1:{p1}"]

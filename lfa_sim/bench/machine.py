@@ -51,6 +51,17 @@ def environment() -> dict:
     }
 
 
+def free_port() -> int:
+    """A TCP port free on loopback now (for a server the bench starts)."""
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def describe(env: dict) -> str:
     """One line for a benchmark's printed report."""
     load = "" if env["load_average_1min"] is None else f", load {env['load_average_1min']:.2f}"

@@ -70,9 +70,7 @@ def cmd_run(args) -> int:
     simulating = max(wall - t_writing, 1e-9)  # the speed of the instrument, not of the disk
     reg = measure.record_regime(data, rate)
     # the numbers below are over what was judged, or (undetermined) over the second half
-    judged = slice(data["lateral_force"].size - int(round(reg["judged_s"] * rate)), None)
-    if not reg["judged_s"]:
-        judged = slice(data["lateral_force"].size // 2, None)
+    judged = measure.judged_part(reg, data["lateral_force"].size, rate)
     part = {k: v[judged] for k, v in data.items()}
     payload = {
         "scene": sc.name,

@@ -113,9 +113,12 @@ class PeriodMap:
             arr[idx] = x[i : i + n]
             i += n
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def __call__(self, x: np.ndarray, command: float | None = None) -> np.ndarray:
+        """The state a period later; ``command``: the piezo command, held (the loop open)."""
         s = State(*(a.copy() for a in self.base))
         self._set(s, x)
+        if command is not None:
+            s.es[E_CMD] = command
         c = self.c._replace(k=self.c.k.copy())
         w = self.eng._w  # noqa: SLF001
         done = advance(1, s, c, w, self.zero, self.zero, self.out)
@@ -132,15 +135,25 @@ class PeriodMap:
         self(x)
         return {name: float(self.out[0, i]) for i, name in enumerate(CHANNELS)}
 
-    def jacobian(self, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    def jacobian(self, x: np.ndarray, scale: np.ndarray, command: float | None = None) -> np.ndarray:
         n = x.size
         J = np.empty((n, n))
         for j in range(n):
             h = self.step * scale[j]
             e = np.zeros(n)
             e[j] = h
-            J[:, j] = (self(x + e) - self(x - e)) / (2 * h)
+            J[:, j] = (self(x + e, command) - self(x - e, command)) / (2 * h)
         return J
+
+    def index(self, name: str, slot: int) -> int:
+        """Where ``name``'s slot ``slot`` sits in the carried vector."""
+        i = 0
+        for n, idx in self.carried:
+            slots = list(range(len(getattr(self.base, n))))[idx] if isinstance(idx, slice) else list(idx)
+            if n == name and slot in slots:
+                return i + slots.index(slot)
+            i += len(slots)
+        raise KeyError((name, slot))
 
 
 def linearise(eng, x0: np.ndarray | None = None, newton: int = 20) -> Linearisation:
@@ -219,7 +232,7 @@ def boundary(scene, low: float = 0.2e-3, high: float = 0.15, rtol: float = 1e-3,
         eng.set_setpoint(f)
         lin = linearise(eng, x_lo)
         if not lin.stable:
-            f_hi, x_hi = f, lin.state
+            f_hi = f
             break
         f_lo, x_lo = f, lin.state
         if f >= high:
@@ -231,8 +244,7 @@ def boundary(scene, low: float = 0.2e-3, high: float = 0.15, rtol: float = 1e-3,
         if lin.stable:
             f_lo, x_lo = mid, lin.state
         else:
-            f_hi, x_hi = mid, lin.state
-    del x_hi
+            f_hi = mid
     return math.sqrt(f_lo * f_hi)
 
 
@@ -345,57 +357,18 @@ def loop(scene, settle_s: float = 40.0) -> tuple[Loop, Linearisation]:
     lin = scan(scene, [scene.normal_force], settle_s)[0]
     eng = lin.engine  # sliding at the load: its stage at the drive speed
     pm = PeriodMap(eng)
-    pm._set(pm.base, lin.state)  # noqa: SLF001 - the closed loop's fixed point
-    pm.base.md[MD_PHASE] = MANUAL
-    pm.base.md[MD_CONTACT] = 1
-    plant = _OpenLoop(pm)
-    x0 = plant.get(pm.base)
+    pm._set(pm.base, lin.state)  # the closed loop's fixed point
+    pm.base.md[MD_PHASE] = MANUAL  # the piezo driven by the command, the loop open
+    pm.carried = PLANT  # from here on: the plant's state, the command an input
+    x0 = pm.get(pm.base)
     u0 = float(pm.base.es[E_CMD])
-    scale = np.maximum(np.abs(x0), floors(PLANT))
-    n = x0.size
-    A = np.empty((n, n))
-    for j in range(n):
-        h = pm.step * scale[j]
-        e = np.zeros(n)
-        e[j] = h
-        A[:, j] = (plant(x0 + e, u0) - plant(x0 - e, u0)) / (2 * h)
+    A = pm.jacobian(x0, np.maximum(np.abs(x0), floors(PLANT)), u0)
     hu = pm.step * max(abs(u0), 1e-9)
-    B = ((plant(x0, u0 + hu) - plant(x0, u0 - hu)) / (2 * hu)).reshape(n, 1)
-    C = np.zeros((1, n))
-    C[0, plant.index_fn] = 1.0
+    B = ((pm(x0, u0 + hu) - pm(x0, u0 - hu)) / (2 * hu)).reshape(-1, 1)
+    C = np.zeros((1, x0.size))
+    C[0, pm.index("es", E_FNMEAS)] = 1.0
     cp = eng._c.cp  # noqa: SLF001
     return Loop(A, B, C, float(cp[LOOP_GAIN]), float(cp[LOOP_TI]), 1.0 / eng.sample_rate), lin
-
-
-class _OpenLoop:
-    """The period map with the loop open: the plant's state and the command as its input."""
-
-    def __init__(self, pm: PeriodMap):
-        self.pm = pm
-        i = 0
-        for name, idx in PLANT:
-            size = np.atleast_1d(getattr(pm.base, name)[idx]).size
-            if name == "es":
-                self.index_fn = i  # E_FNMEAS comes first among the es entries
-            i += size
-
-    def get(self, s: State) -> np.ndarray:
-        return np.concatenate([np.atleast_1d(getattr(s, name)[idx]).astype(float) for name, idx in PLANT])
-
-    def __call__(self, x: np.ndarray, u: float) -> np.ndarray:
-        pm = self.pm
-        s = State(*(a.copy() for a in pm.base))
-        i = 0
-        for name, idx in PLANT:
-            arr = getattr(s, name)
-            n = np.atleast_1d(arr[idx]).size
-            arr[idx] = x[i : i + n]
-            i += n
-        s.es[E_CMD] = u
-        done = advance(1, s, pm.c._replace(k=pm.c.k.copy()), pm.eng._w, pm.zero, pm.zero, pm.out)  # noqa: SLF001
-        if done != 1:
-            raise SolverError("the open loop's period map failed")
-        return self.get(s)
 
 
 #: the smallest scale of each carried component (what a difference step is relative to where the
@@ -470,7 +443,7 @@ def analytic(lin: Linearisation) -> np.ndarray:
         PV_PHI_VU,
         PV_PHI_VV,
     )
-    from ..instrument.springs import K_LL, K_LN, K_NL, K_NN
+    from ..instrument.springs import K_NL, K_NN
     from ..physics.parameters import I_ETA, I_KLN, I_KNN, I_L, I_M, I_R, I_TA, I_U0, I_UDOT
     from ..physics.systems import sprung_jacobian
     from .layout import ST_MONITOR, ST_SURFACE
@@ -572,7 +545,6 @@ def analytic(lin: Linearisation) -> np.ndarray:
     d_dn = outs[1] / nsn
     M[dl_i], M[dn_i] = d_dl, d_dn
     M[fn_i] = c.kn[K_NN] * d_dn + c.kn[K_NL] * d_dl
-    del K_LL, K_LN
     return M
 
 
