@@ -4,6 +4,7 @@ instrument component (3 files), each then working end to end with nothing else c
 import json
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -73,8 +74,9 @@ def test_a_speed_only_law_takes_two_files(tmp_path):
         '    tanh_speed: float = quantity(1e-3, "m/s", 1e-12, 1.0, "speed scale of the tanh law")\n',
         before=True,
     )
-    edit(params, "N_KERNEL = 19\n", "I_TS = 19  # the tanh law's speed scale (m/s)\n", before=True)
-    text = params.read_text().replace("N_KERNEL = 19\n", "N_KERNEL = 20\n")
+    n = int(re.search(r"^N_KERNEL = (\d+)$", params.read_text(), re.M).group(1))
+    edit(params, f"N_KERNEL = {n}\n", f"I_TS = {n}  # the tanh law's speed scale (m/s)\n", before=True)
+    text = params.read_text().replace(f"N_KERNEL = {n}\n", f"N_KERNEL = {n + 1}\n")
     params.write_text(text)
     edit(params, "    v[I_LAW] = law\n", "    v[I_TS] = p.tanh_speed\n")
     # material.py: a code, the kernels' branches, the numpy forms, the registry entry

@@ -15,6 +15,7 @@ from ..writers import write_map_csv
 from .common import (
     add_json,
     add_model_set,
+    announce_compile,
     emit,
     model_params,
     number_list,
@@ -36,10 +37,57 @@ def _scene_of(args, extra=()):
     return scenes.with_overrides(sc, sets + list(extra))
 
 
+def _rate_state_steady(args, p, fn, vs, k, source) -> int:
+    """Steady sliding of a rate-and-state spring-slider and its linear stability, in closed form."""
+    from ..physics import rate_state as rs
+
+    mu, th1, th2 = rs.steady_state(p, vs)
+    kc = rs.critical_stiffness(p, fn)
+    stable, lam = rs.stability(p, fn, k, vs)
+    lam_m = rs.stability(p, fn, k, vs, p.m)[1]
+    two = p.b2 != 0.0
+    payload = {
+        "model": "rate-and-state spring-slider",
+        "law": p.law,
+        "source": source,
+        "normal_force_N": fn,
+        "drive_speed_m_s": vs,
+        "stiffness_N_m": k,
+        "friction_coefficient": float(mu),
+        "friction_force_N": float(mu) * fn,
+        "state_s": [float(th1)] + ([float(th2)] if two else []),
+        "dmu_dlnv": p.a - p.b - p.b2,
+        "regime": "velocity-weakening" if p.a - p.b - p.b2 < 0 else "velocity-strengthening",
+        "critical_stiffness_N_m": kc,
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
+        "eigenvalues_with_inertia": [[float(z.real), float(z.imag)] for z in lam_m],
+        "eigenvalue_units": "1/s",
+        "stable": stable,
+        "parameters": p.as_dict(),
+    }
+    form = "F_n (b - a) / D_c" if not two else "the Hurwitz root of the linearised system"
+    lines = [
+        f"steady sliding of the {p.law}-law spring-slider ({source}) at F_n = {fn:.4g} N, "
+        f"v_s = {vs:.4g} m/s, k = {k:.4g} N/m",
+        f"  friction coefficient  {float(mu):.6g}   (mu0 + (a - b{' - b2' if two else ''}) ln(v_s / v_ref))",
+        f"  friction force        {float(mu) * fn:.4g} N",
+        "  state variable        " + ", ".join(f"{t:.4g} s" for t in payload["state_s"]) + "  (D_c / v_s)",
+        f"  critical stiffness    {kc:.4g} N/m   ({form})",
+        "  eigenvalues (1/s)     " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}i" for z in lam),
+        f"  steady sliding is     {'STABLE' if stable else 'UNSTABLE (stick-slip or runaway expected)'}",
+    ]
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
 def _instrument_steady(args) -> int:
     from ..engine import linear
+    from ..physics import rate_state as rs
 
     sc = _scene_of(args)
+    if rs.is_rate_state(sc.contact.law):
+        k = sc.nominal.springs.k_l
+        return _rate_state_steady(args, sc.contact, sc.normal_force, sc.drive_speed, k, f"scene {sc.name}")
     fn, vs = sc.normal_force, sc.drive_speed
     lin = linear.scan(sc, [fn])[0]
     lam = lin.dominant()
@@ -81,6 +129,7 @@ def _instrument_steady(args) -> int:
 
 
 def cmd_steady(args) -> int:
+    from ..physics import rate_state as rs
     from ..physics import stability, steady
 
     if args.scene:
@@ -88,6 +137,8 @@ def cmd_steady(args) -> int:
     p = model_params(args)
     fn = schema.model_value("normal_force", args.normal_force if args.normal_force is not None else 7.2e-3)
     vs = schema.model_value("drive_speed", args.drive_speed if args.drive_speed is not None else 28e-6)
+    if rs.is_rate_state(p.law):
+        return _rate_state_steady(args, p, fn, vs, p.k_l, "--set")
     st = steady.steady_state(p, fn, vs)
     lam = stability.eigenvalues(p, fn, vs)
     stable = bool(stability.is_stable(p, fn, vs))
@@ -122,10 +173,37 @@ def cmd_steady(args) -> int:
     return 0
 
 
+def _rate_state_boundary(args, p, k, speeds, source) -> int:
+    """The lowest unstable F_n of a rate-and-state spring-slider: k_c(F_n) = k, whatever v_s."""
+    from ..physics import rate_state as rs
+
+    kc1 = rs.critical_stiffness(p, 1.0)  # k_c is proportional to F_n
+    f = k / kc1 if kc1 > 0 else None
+    rows = [
+        {"drive_speed_m_s": v, "normal_force_N": f, "model": "rate-and-state spring-slider", "source": source}
+        for v in speeds
+    ]
+    lines = [
+        f"the {p.law}-law spring-slider ({source}, k = {k:.4g} N/m): lowest F_n at which steady sliding "
+        "is unstable, k_c(F_n) = k (the same at every v_s)",
+        f"  {'v_s (m/s)':>12}  {'F_n (N)':>12}",
+    ]
+    for r in rows:
+        txt = "stable at every F_n (b <= a)" if f is None else f"{f:.7g}"
+        lines.append(f"  {r['drive_speed_m_s']:>12.4g}  {txt}")
+    emit(args, rows, "\n".join(lines))
+    return 0
+
+
 def _instrument_boundary(args) -> int:
     from ..engine import linear
+    from ..physics import rate_state as rs
 
     speeds = number_list(args.drive_speed, "drive_speed")
+    sc0 = _scene_of(argparse.Namespace(scene=args.scene, set=args.set))
+    if rs.is_rate_state(sc0.contact.law):
+        k = sc0.nominal.springs.k_l
+        return _rate_state_boundary(args, sc0.contact, k, speeds, f"scene {sc0.name}")
     fname, family = _scene_family(args.family)
     rows = []
     for member in family:
@@ -246,12 +324,15 @@ def _bode(L, m, path, sc):
 
 
 def cmd_boundary(args) -> int:
+    from ..physics import rate_state as rs
     from ..physics import stability, steady
 
     if args.scene:
         return _instrument_boundary(args)
     p = model_params(args)
     speeds = number_list(args.drive_speed, "drive_speed")
+    if rs.is_rate_state(p.law):
+        return _rate_state_boundary(args, p, p.k_l, speeds, "--set")
     frange = value_range(args.normal_force_range, "normal_force", stability.NORMAL_FORCE_RANGE)
     force, at_lower = stability.stability_boundary(p, speeds, frange, rtol=args.rtol)
     rows = []
@@ -394,8 +475,20 @@ def _scene_family(text):
 
 
 def cmd_map(args) -> int:
+    from ..physics import rate_state as rs
     from ..physics import stability
 
+    law = (
+        _scene_of(argparse.Namespace(scene=args.scene, set=args.set)).contact.law
+        if args.scene
+        else model_params(args).law
+    )
+    if rs.is_rate_state(law):
+        raise ParameterError(
+            "contact.law", law,
+            "a film law for a map: a rate-and-state spring-slider's boundary is one normal force at "
+            "every drive speed (`lfa-sim stability-boundary` gives it)",
+        )  # fmt: skip
     if args.scene:
         return _instrument_map(args)
     base = model_params(args)
@@ -445,6 +538,109 @@ def cmd_figures(args) -> int:
     written = paper_figures(args.out, which=args.only)
     emit(args, {"written": written}, "\n".join(f"wrote {w}" for w in written))
     return 0
+
+
+def cmd_velocity_step(args) -> int:
+    """Velocity steps on the rate-and-state spring-slider (a scene's contact or --set)."""
+    from ..trajectory.rate_state import MODELS, LoadPoint, velocity_steps
+
+    if args.scene:
+        sc = _scene_of(argparse.Namespace(scene=args.scene, set=args.set))
+        p, fn, k = sc.contact, sc.normal_force, sc.nominal.springs.k_l
+    else:
+        p = model_params(args)
+        fn, k = 5e-3, p.k_l
+    if args.normal_force is not None:
+        fn = schema.model_value("normal_force", args.normal_force)
+    speeds = [schema.model_value("drive_speed", x) for x in _floats(args.speeds, "--speeds")]
+    if args.times:
+        times = _floats(args.times, "--times")
+    else:
+        times = [i * args.duration / len(speeds) for i in range(len(speeds))]
+    if args.model not in MODELS:
+        raise ParameterError("--model", args.model, f"one of {', '.join(MODELS)}")
+    load = LoadPoint(tuple(speeds), tuple(times), args.duration, args.rate)
+    announce_compile("integrators")
+    # loaded (or compiled) apart from the solve, so that the solve's time is the solve's
+    tick = time.perf_counter()
+    velocity_steps(p, fn, k, LoadPoint(load.speeds[:1], (0.0,), 1e-3, 1e3), args.model, 1e-3)
+    load_s = time.perf_counter() - tick
+    r = velocity_steps(p, fn, k, load, args.model, args.rtol)
+    payload = {
+        "law": p.law,
+        "model": args.model,
+        "normal_force_N": fn,
+        "stiffness_N_m": k,
+        "speeds_m_s": speeds,
+        "times_s": times,
+        "status": r.status,
+        "message": r.message,
+        "runaway_time_s": None if r.ok else r.runaway_time,
+        "friction_last": float(r.friction[-1]) if r.time.size else None,
+        "friction_max": float(r.friction.max()) if r.time.size else None,
+        "friction_min": float(r.friction.min()) if r.time.size else None,
+        "solve_seconds": r.seconds,
+        "load_or_compile_seconds": load_s,
+        "stats": r.stats,
+    }
+    if args.out:
+        _write_velocity_step(args.out, r)
+        payload["out"] = args.out
+    lines = [
+        f"velocity steps on the {p.law}-law spring-slider ({args.model}), F_n = {fn:.4g} N, k = {k:.4g} N/m",
+        "  load point: " + ", ".join(f"{v:.4g} m/s from {t:g} s" for v, t in zip(speeds, times)),
+    ]
+    if r.time.size:
+        lines.append(
+            f"  friction coefficient: {r.friction.min():.6g} .. {r.friction.max():.6g}, "
+            f"{r.friction[-1]:.6g} at {r.time[-1]:g} s"
+        )
+    lines.append(
+        f"  solved in {r.seconds * 1e3:.2f} ms ({r.stats['steps']} steps, rtol {args.rtol:g}); "
+        f"the integrator loaded in {load_s:.2f} s"
+    )
+    if not r.ok:
+        lines.append(f"  {r.message}")
+    if args.out:
+        lines.append(f"  wrote {args.out}")
+    emit(args, payload, "\n".join(lines))
+    return 0 if r.ok else 3
+
+
+def _floats(text: str, name: str) -> list[float]:
+    out = []
+    for item in text.split(","):
+        try:
+            x = float(item)
+        except ValueError:
+            raise ParameterError(name, text, "a comma-separated list of numbers") from None
+        if not math.isfinite(x):
+            raise ParameterError(name, text, "finite numbers")
+        out.append(x)
+    return out
+
+
+def _write_velocity_step(path, r):
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".csv":
+        cols = [r.time, r.load_point_displacement, r.slider_velocity, r.friction, r.lateral_force]
+        cols += [r.states[:, i] for i in range(r.states.shape[1])]
+        head = "time_s,load_point_m,slider_velocity_m_s,friction_1,lateral_force_N"
+        head += "".join(f",theta{i + 1}_s" for i in range(r.states.shape[1]))
+        np.savetxt(path, np.column_stack(cols), delimiter=",", header=head, comments="")
+        return
+    if ext not in (".png", ".svg", ".pdf"):
+        raise ParameterError("--out", path, "a .csv table or a .png/.svg/.pdf picture")
+    from ..plots import _plt
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
+    ax.plot(r.load_point_displacement * 1e6, r.friction, "k-", lw=1)
+    ax.set_xlabel("load-point displacement (µm)")
+    ax.set_ylabel("friction coefficient")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def register(sub) -> None:
@@ -532,6 +728,29 @@ def register(sub) -> None:
     _add_scene(m)
     add_model_set(m)
     m.set_defaults(func=cmd_map)
+
+    vsp = sub.add_parser(
+        "velocity-step",
+        help="velocity steps on a rate-and-state spring-slider (aging or slip law)",
+        description="Step the load point's speed on the spring-slider of a rate-and-state contact (a "
+        "scene's, with its k_l and F_n, or --set law=aging ...), starting in steady sliding at the first "
+        "speed; solved by the compiled Radau IIA. A runaway (the slider's speed without bound) ends the "
+        "run with a message and exit status 3.",
+    )
+    vsp.add_argument("--speeds", required=True, metavar="V1,V2,...", help="load-point speeds, m/s")
+    vsp.add_argument(
+        "--times", default=None, metavar="0,T1,...",
+        help="when each speed starts, s (default: evenly over --duration)",
+    )  # fmt: skip
+    vsp.add_argument("--duration", type=float, default=40.0, help="s (default 40)")
+    vsp.add_argument("--rate", type=float, default=100.0, help="output samples per s (default 100)")
+    vsp.add_argument("--model", default="quasistatic", help="quasistatic (default) or inertial")
+    vsp.add_argument("--rtol", type=float, default=1e-10, help="relative tolerance (default 1e-10)")
+    vsp.add_argument("--normal-force", default=None, metavar="N", help="F_n (default: the scene's, or 5 mN)")
+    vsp.add_argument("--scene", default=None, help="a scene with a rate-and-state contact, e.g. rate_state")
+    vsp.add_argument("--out", default=None, help="a .csv table or a .png/.svg/.pdf picture")
+    add_model_set(vsp)
+    vsp.set_defaults(func=cmd_velocity_step)
 
     f = sub.add_parser(
         "figures",

@@ -31,7 +31,7 @@ from ..instrument.stage import N_STAGE, S_COMMAND, S_POSITION, S_SPEED
 from ..numerics import ros2
 from ..numerics.sprung_ros2 import cache as sprung_cache
 from ..numerics.toolbox import N_STATS, S_STEPS, STATUS_TEXT
-from ..physics import material, steady
+from ..physics import material, rate_state, steady
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, Parameters, kernel_vector
 from .layout import (
     APPROACH,
@@ -51,6 +51,7 @@ from .layout import (
     MD_CONTACT,
     MD_IDEAL,
     MD_PHASE,
+    MD_RATE_STATE,
     MD_RIGID,
     MD_SAMPLES,
     MD_STATUS,
@@ -70,6 +71,8 @@ from .layout import (
     ST_RETRACTED,
     ST_RTOL,
     ST_SURFACE,
+    ST_THETA1,
+    ST_THETA2,
 )
 from .ticks import Settings, State, Work, advance
 
@@ -128,8 +131,12 @@ class Engine:
         K = springs.stiffness()
         c = springs.compliance()
         # the contact's lateral spring is the unit's lateral stiffness
-        law = material.law(material.law(contact.law).smooth)  # the tick loop's tier has inertia
-        k = kernel_vector(contact.with_(k_l=1.0 / c[1, 1]), normal_force, 0.0, law.code)
+        rsf = rate_state.is_rate_state(contact.law)
+        if rsf:
+            code = rate_state.CODES[contact.law]
+        else:
+            code = material.law(material.law(contact.law).smooth).code  # the tick loop's tier has inertia
+        k = kernel_vector(contact.with_(k_l=1.0 / c[1, 1]), normal_force, 0.0, code)
         k[I_KNN], k[I_KNL], k[I_KLN], k[I_KLL] = K[0, 0], K[0, 1], K[1, 0], K[1, 1]
         k[I_FN] = normal_force
         st = np.zeros(N_SETTINGS)
@@ -143,9 +150,16 @@ class Engine:
         st[ST_C_LL] = c[1, 1]
         e0 = true.approach.surface_at - nominal.approach.approach_start
         st[ST_RETRACTED] = e0
-        zs = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-9)))
         fscale = max(normal_force, 1e-6)
-        atol = np.array([fscale / k[I_KL], max(drive_speed, 1e-6), max(zs, contact.z0)]) * rtol
+        if rsf:
+            # a fresh contact starts in steady state at the law's reference speed
+            _, st[ST_THETA1], st[ST_THETA2] = rate_state.steady_state(contact, contact.v_ref)
+            v_ = max(drive_speed, contact.v_ref)
+            th = [contact.d_c / v_, contact.d_c2 / v_]
+            atol = np.array([contact.a * fscale / k[I_KL], *th]) * rtol
+        else:
+            zs = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-9)))
+            atol = np.array([fscale / k[I_KL], max(drive_speed, 1e-6), max(zs, contact.z0)]) * rtol
         settings = dict(
             k=k,
             hv=pack_heads(true.lateral_head, true.normal_head, nominal.lateral_head, nominal.normal_head),
@@ -169,6 +183,7 @@ class Engine:
         md = np.zeros(N_MODES, np.int64)
         md[MD_IDEAL] = 1 if nominal.loop.ideal else 0
         md[MD_AUTOSTART] = 1
+        md[MD_RATE_STATE] = 1 if rsf else 0
         if nominal.loop.ideal:
             md[MD_PHASE] = LOADED
         pz = np.zeros(N_PIEZO)

@@ -30,7 +30,8 @@ MD_IDEAL = 4  # 1: an ideal loop (F_n held exactly, the reduced tier)
 MD_RIGID = 5  # 1: a rigid reference sample with a lateral stop (calibration)
 MD_AUTOSTART = 6  # 1: the stage starts by itself after landing and t0 (0: it waits for start())
 MD_SAMPLES = 7  # samples advanced since the engine was made
-N_MODES = 8
+MD_RATE_STATE = 8  # 1: a classical rate-and-state contact (no indentation; state variables in y)
+N_MODES = 9
 
 #: status of a step whose dense output did not reach the period's end
 INCOMPLETE = 99
@@ -45,7 +46,9 @@ ST_C_NN = 5  # compliance of the true unit (m/N), Eq. (18): dz = c_nn F_n + c_nl
 ST_C_NL = 6
 ST_C_LL = 7  # dx = c_ll F_l at F_n = 0
 ST_RETRACTED = 8  # the piezo extension of the retracted tip (m)
-N_SETTINGS = 9
+ST_THETA1 = 9  # rate-and-state: the state variables a fresh contact starts with (s)
+ST_THETA2 = 10
+N_SETTINGS = 11
 
 # -- phases -------------------------------------------------------------------------------
 APPROACH, LOADED, SLIDING, MANUAL, RETRACT = 0, 1, 2, 3, 4

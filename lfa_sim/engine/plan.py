@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from ..instrument.assembly import Instrument
-from ..physics import stability, steady
+from ..physics import rate_state, stability, steady
 from ..physics.parameters import Parameters
 from ..trajectory.plan import inertia_time
 
@@ -23,6 +23,8 @@ def plan(contact: Parameters, normal_force: float, drive_speed: float, nominal: 
     tick-loop stepper resolves it at about one step per sample.
     """
     dt = 1.0 / nominal.daq.sample_rate
+    if rate_state.is_rate_state(contact.law):
+        return _rate_state_plan(contact, normal_force, drive_speed, nominal, dt)
     z_ss = float(steady.steady_depth(contact, normal_force, max(drive_speed, 1e-12)))
     tau_ss = float(inertia_time(contact, z_ss))
     tau_min = float(inertia_time(contact, 5.0 * float(contact.z0)))
@@ -59,6 +61,38 @@ def plan(contact: Parameters, normal_force: float, drive_speed: float, nominal: 
         "inertia_time_shallowest_s": tau_min,
         "reasons": reasons,
         "dropped": dropped,
+    }
+
+
+def _rate_state_plan(contact, normal_force, drive_speed, nominal, dt) -> dict:
+    """The plan for a classical rate-and-state contact: quasistatic under the springs."""
+    v = max(drive_speed, contact.v_ref)
+    # the speed relaxes on m / (F_n dmu/dv) = m v / (F_n a)
+    tau = contact.m * v / (normal_force * contact.a)
+    k = nominal.springs.k_l
+    kc = rate_state.critical_stiffness(contact, normal_force)
+    ideal = nominal.loop.ideal
+    reasons = [
+        f"a classical rate-and-state contact ({contact.law} law): rigid normally, its state "
+        "variables evolving with the slip",
+        f"tangential inertia time m v / (F_n a) = {tau:.2g} s at {v:.3g} m/s, against the {dt:.2g} s "
+        "sample period: dropped (the tip's force balance F_l = mu F_n gives its speed)",
+        "ideal loop: F_n held exactly" if ideal else "finite loop: F_n and F_l are the springs' forces",
+        f"spring-slider stiffness k_l = {k:.4g} N/m against k_c = {kc:.4g} N/m: steady sliding is "
+        + ("stable" if k > kc else "unstable: stick-slip or runaway"),
+    ]
+    return {
+        "model": "rate-and-state, quasistatic" + (" (F_n held exactly)" if ideal else " (under the springs)"),
+        "tier": "rate-state quasistatic" if ideal else "rate-state sprung",
+        "sample_period_s": dt,
+        "inertia_time_steady_s": tau,
+        "inertia_time_shallowest_s": tau,
+        "reasons": reasons,
+        # inertia lags the speed by tau; the friction's state changes on D_c / v
+        "dropped": {
+            "tangential inertia": tau * v / min(contact.d_c, contact.d_c2),
+            "normal compliance of the contact": None,
+        },
     }
 
 

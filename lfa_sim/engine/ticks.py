@@ -61,7 +61,7 @@ from ..instrument.stage import (
     stage_step,
 )
 from ..numerics import ros2
-from ..numerics.kernels import REDUCED
+from ..numerics.kernels import REDUCED, RS_QUASISTATIC, RS_SPRUNG
 from ..numerics.sprung_ros2 import WC_AGE, sprung_ros2
 from ..numerics.toolbox import OK, STEP_TOO_SMALL
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, I_TA, I_U0, I_UDOT, I_VS
@@ -104,6 +104,7 @@ from .layout import (
     MD_CONTACT,
     MD_IDEAL,
     MD_PHASE,
+    MD_RATE_STATE,
     MD_REFSET,
     MD_RIGID,
     MD_SAMPLES,
@@ -120,6 +121,8 @@ from .layout import (
     ST_RETRACTED,
     ST_RTOL,
     ST_SURFACE,
+    ST_THETA1,
+    ST_THETA2,
 )
 
 #: what changes from sample to sample: the contact's state, the engine's, each component's
@@ -155,6 +158,10 @@ def ticks(
     setpoint = cp[LOOP_SETPOINT]
     ideal = md[MD_IDEAL] == 1
     rigid = md[MD_RIGID] == 1
+    # a classical rate-and-state contact: no indentation and no inertia (its inertia time is
+    # microseconds), its state variables in y[1], y[2], on the generic ROS2
+    rsf = md[MD_RATE_STATE] == 1
+    rs_tier = RS_QUASISTATIC if ideal else RS_SPRUNG
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
     pmon = st[ST_MONITOR]
@@ -233,14 +240,29 @@ def ticks(
             contact = True  # lands: starts indenting from the surface, at rest
             y[0] = 0.0
             y[1] = -v_mean
-            y[2] = LANDING_SEED
+            if rsf:
+                y[1] = st[ST_THETA1]  # a fresh rate-and-state contact: its initial state
+                y[2] = st[ST_THETA2]
+            else:
+                y[2] = LANDING_SEED
             es[E_H] = min(es[E_H], 1e-7)
             jstate[ros2.J_AGE] = 1e9  # a fresh Jacobian
             wc[WC_AGE] = 1e9
-        elif contact:
+        elif contact and rsf and not ideal and u1 <= 0.0:
+            contact = False  # lifted off the rigid surface of a rate-and-state contact
+        elif contact and not rsf:
             y[1] += v_old - v_mean  # the tip's speed is continuous across a change of stage speed
+        if rsf and contact and u0 < 0.0:
+            # lands within this period: the rigid surface presses from the touch on
+            k[I_U0] = 0.0
+            k[I_UDOT] = u1 / dt
         if contact and not rigid:
-            if ideal:
+            if rsf:
+                status, h, ko, _ = ros2.ros2_integrate(
+                    rs_tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
+                    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+                )  # fmt: skip
+            elif ideal:
                 status, h, ko, _ = ros2.ros2_integrate(
                     REDUCED, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
                     f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
@@ -250,7 +272,7 @@ def ticks(
                     y, t, t + dt, t_sub, y_sub, k, rtol, atol, es[E_H], dt, 1000000, stats, wc
                 )
             es[E_H] = h
-            if status == STEP_TOO_SMALL and not ideal and y[2] < PULL_OFF_DEPTH:
+            if status == STEP_TOO_SMALL and not ideal and not rsf and y[2] < PULL_OFF_DEPTH:
                 # pulled off: the 1/z terms of Eq. (26) make the last nanometres singular;
                 # the tip leaves the surface here (what is left of the sub-samples is at it)
                 y[2] = 0.0
@@ -264,7 +286,7 @@ def ticks(
             if status != OK or ko != q:
                 md[MD_STATUS] = status if status != OK else INCOMPLETE
                 return i
-            if y[2] <= 0.0 and not ideal:
+            if y[2] <= 0.0 and not ideal and not rsf:
                 contact = False  # pulled off: the depth reached the surface
         md[MD_CONTACT] = 1 if contact else 0
         if not contact:
@@ -290,7 +312,7 @@ def ticks(
                 z = 0.0
             elif contact:
                 x1 = y_sub[j, 0]
-                z = y_sub[j, 2]
+                z = 0.0 if rsf else y_sub[j, 2]
                 if ideal:
                     fl = -k[I_KL] * x1
                     dz = st[ST_C_NN] * setpoint + st[ST_C_NL] * fl  # compliance rows of Eq. (18)

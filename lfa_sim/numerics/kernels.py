@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..physics import rate_state as rs
 from ..physics.contact import friction_area_k, friction_area_slope_k
 from ..physics.material import branch_speed, stress, stress_slope, yield_stress
 from ..physics.parameters import (
@@ -49,8 +50,14 @@ FULL = 0
 REDUCED = 1
 QUASISTATIC = 2
 SPRUNG = 3  # the reduced tier loaded through the leaf springs (the instrument's)
+# the classical rate-and-state contact (lfa_sim.physics.rate_state): without inertia, with it,
+# and without it under the leaf springs (the instrument's)
+RS_QUASISTATIC = 4
+RS_INERTIAL = 5
+RS_SPRUNG = 6
 TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC, "sprung": SPRUNG}
-SIZE = (4, 3, 2, 3)
+RATE_STATE_TIERS = {"quasistatic": RS_QUASISTATIC, "inertial": RS_INERTIAL, "sprung": RS_SPRUNG}
+SIZE = (4, 3, 2, 3, 3, 4, 3)
 
 # Modes of the quasistatic tier with the Bingham law (events switch them).
 MODE_AUTO = 2  # speed from the law's inverse, whatever it is
@@ -123,6 +130,12 @@ def rhs(tier, mode, t, y, p, out):
         out[0], out[1], out[2], out[3], out[4] = reduced_rates(y[0], y[1], y[2], p)
     elif tier == SPRUNG:
         out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
+    elif tier == RS_QUASISTATIC or tier == RS_SPRUNG:
+        out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(
+            t, y[0], y[1], y[2], p, tier == RS_SPRUNG
+        )
+    elif tier == RS_INERTIAL:
+        out[0], out[1], out[2], out[3], out[4], out[5] = rs.inertial_rates(y[0], y[1], y[2], y[3], p)
     else:
         v = qs_speed_mode(y[0], y[1], p, mode)
         out[0] = v - vs
@@ -146,6 +159,10 @@ def jac(tier, mode, t, y, p, out):
         out[2, 0], out[2, 1], out[2, 2] = j20, j21, j22
         out[3, 0], out[3, 2] = w0, w2
         out[4, 0], out[4, 1], out[4, 2] = d0, d1, d2
+    elif tier == RS_QUASISTATIC or tier == RS_SPRUNG:
+        rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, tier == RS_SPRUNG, out)
+    elif tier == RS_INERTIAL:
+        rs.inertial_jacobian(y[0], y[1], y[2], y[3], p, out)
     elif tier == FULL or tier == REDUCED:
         if tier == FULL:
             full_jac(t, y, p, out[:4, :4])
@@ -222,7 +239,7 @@ def sprung_energy(t, y, p):
 def mechanical_energy(tier, y, p):
     """Spring plus kinetic energy of the x motion (J)."""
     e = 0.5 * p[I_KL] * y[0] * y[0]
-    if tier != QUASISTATIC:
+    if tier == FULL or tier == REDUCED or tier == SPRUNG or tier == RS_INERTIAL:
         v = y[1] + p[I_VS]
         e += 0.5 * p[I_M] * v * v
     return e

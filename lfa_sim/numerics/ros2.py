@@ -27,8 +27,9 @@ import math
 import numpy as np
 from numba import njit
 
+from ..physics import rate_state as rs
 from ..physics.systems import sprung_forces
-from .kernels import SPRUNG, jac, rhs, sprung_ft
+from .kernels import RS_SPRUNG, SPRUNG, jac, rhs, sprung_ft
 from .tableaus import ROS2_GAMMA
 from .toolbox import (
     MAX_STEPS,
@@ -80,6 +81,9 @@ def _time_derivative(tier, t, y, p, f, out):
     """``df/dt`` at fixed state: nonzero only in the sprung tier, where the piezo moves."""
     for i in range(y.size):
         out[i] = 0.0
+    if tier == RS_SPRUNG:
+        out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_time_derivative(t, y[0], y[1], y[2], p)
+        return
     if tier != SPRUNG:
         return
     fn, _ = sprung_forces(t, y[0], y[2], p)

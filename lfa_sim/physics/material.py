@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import kernel, kernel_inline
-from .parameters import I_ETA, I_L, I_LAW, I_SIGMA0, I_VC, LAW_CHOICES
+from .parameters import I_ETA, I_L, I_LAW, I_SIGMA0, I_VC, LAW_CHOICES, RATE_STATE_LAWS
 
 BINGHAM = 0
 ARCTAN = 1
@@ -234,7 +234,8 @@ LAWS: dict[str, Law] = {
     "arctan": Law("arctan", ARCTAN, "arctan", True, _arctan_stress, _arctan_slope),
 }
 LAW_NAMES = {law.code: name for name, law in LAWS.items()}
-assert set(LAW_CHOICES) <= set(LAWS), "every law a contact may choose has its kernels here"
+# the rate-and-state laws carry a state variable: their kernels are lfa_sim.physics.rate_state's
+assert set(LAW_CHOICES) - set(RATE_STATE_LAWS) <= set(LAWS), "every film law has its kernels here"
 
 
 def law(name: str) -> Law:

@@ -17,8 +17,10 @@ import numpy as np
 
 from ..quantity import quantity
 
-#: the constitutive laws a contact may choose (their kernels: lfa_sim.physics.material)
-LAW_CHOICES = ("bingham", "arctan")
+#: the classical rate-and-state laws (their kernels: lfa_sim.physics.rate_state)
+RATE_STATE_LAWS = ("aging", "slip")
+#: the laws a contact may choose: the film's (lfa_sim.physics.material), then rate-and-state
+LAW_CHOICES = ("bingham", "arctan") + RATE_STATE_LAWS
 
 # Slots of the kernel parameter vector.
 I_C = 0  # ratio tau_eff / sigma_x (1)
@@ -41,7 +43,15 @@ I_KLL = 15  # dF_l / d(dx) (N/m)
 I_U0 = 16  # piezo position at time I_TA, relative to the surface contact (m)
 I_UDOT = 17  # its rate over the step (m/s)
 I_TA = 18  # time of I_U0 (s)
-N_KERNEL = 19
+# the classical rate-and-state contact (lfa_sim.physics.rate_state)
+I_RS_MU0 = 19  # friction coefficient at the reference speed (1)
+I_RS_A = 20  # direct effect a (1)
+I_RS_B = 21  # evolution effect b of the first state variable (1)
+I_RS_DC = 22  # its critical slip distance (m)
+I_RS_B2 = 23  # b of the second state variable (1; 0: one state variable)
+I_RS_DC2 = 24  # its critical slip distance (m)
+I_RS_V0 = 25  # reference speed (m/s)
+N_KERNEL = 26
 
 
 @dataclass(frozen=True)
@@ -64,7 +74,9 @@ class Parameters:
         leaves the model's domain.
     law : the constitutive law of the film, a name in ``LAW_CHOICES``
         (Bingham, Eq. 23, by default; the tiers with inertia run its smooth
-        form, the arctan law of Eq. 24).
+        form, the arctan law of Eq. 24), or a classical rate-and-state law,
+        ``aging`` or ``slip`` (:mod:`lfa_sim.physics.rate_state`), whose parameters are
+        ``mu0, a, b, d_c, b2, d_c2, v_ref``; each family ignores the other's fields.
     crossover_speed : sliding speed ``v_c`` of the regularised Bingham law,
         Eq. (24), at which its arctan argument reaches pi/2, so that the
         yield part of the stress is ``(2/pi) arctan(pi/2) = 0.64`` of sigma0;
@@ -89,9 +101,16 @@ class Parameters:
     law: str = quantity(
         "bingham",
         "",
-        help="constitutive law of the film (the tiers with inertia run its smooth form)",
+        help="the contact's law: the film's (bingham, arctan) or rate-and-state (aging, slip)",
         choices=LAW_CHOICES,
     )
+    mu0: float = quantity(0.6, "1", 0.0, 5.0, "rate-and-state: friction coefficient at v_ref")
+    a: float = quantity(0.01, "1", 1e-5, 1.0, "rate-and-state: direct effect a")
+    b: float = quantity(0.015, "1", 0.0, 1.0, "rate-and-state: evolution effect b")
+    d_c: float = quantity(1e-6, "m", 1e-9, 1e-2, "rate-and-state: critical slip distance D_c")
+    b2: float = quantity(0.0, "1", 0.0, 1.0, "rate-and-state: b of a second state variable (0: none)")
+    d_c2: float = quantity(1e-5, "m", 1e-9, 1e-2, "rate-and-state: D_c of the second state variable")
+    v_ref: float = quantity(1e-6, "m/s", 1e-12, 1.0, "rate-and-state: reference speed v0")
 
     @property
     def z0(self):
@@ -130,6 +149,13 @@ def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: i
     v[I_FN] = normal_force
     v[I_VC] = p.crossover_speed
     v[I_LAW] = law
+    v[I_RS_MU0] = p.mu0
+    v[I_RS_A] = p.a
+    v[I_RS_B] = p.b
+    v[I_RS_DC] = p.d_c
+    v[I_RS_B2] = p.b2
+    v[I_RS_DC2] = p.d_c2
+    v[I_RS_V0] = p.v_ref
     if not np.all(np.isfinite(v)):
         raise ValueError("kernel parameters must be finite")
     return v

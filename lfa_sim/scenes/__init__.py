@@ -9,8 +9,9 @@ Every value is in SI units; everything left out takes its default (listed
 with its unit in ``table1.toml``).  Unknown sections or keys, and values out
 of range, are errors that name the key, the value and what was expected.
 
-Built-in scenes: ``table1`` (the default) and ``fig6`` (7.2 mN, 28 um/s,
-k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6).
+Built-in scenes: ``table1`` (the default), ``fig6`` (7.2 mN, 28 um/s,
+k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6) and ``rate_state`` (a classical
+rate-and-state contact, the aging law, under the same instrument, calibrated exactly).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from ..instrument import FeedbackLoop, Instrument, Tolerances, draw_true
 from ..physics.parameters import Parameters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-BUILTIN = ("table1", "fig6")
+BUILTIN = ("table1", "fig6", "rate_state")
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..physics import material, stability, steady
 from ..physics.contact import friction_area
-from ..physics.parameters import Parameters
+from ..physics.parameters import RATE_STATE_LAWS, Parameters
 
 MODELS = ("auto", "full", "reduced", "quasistatic")
 
@@ -83,8 +83,15 @@ def plan(
     * **regularisation** (arctan -> exact Bingham): ``v_c`` against the
       slowest speed, ``(4/pi^2) v_c / v_min``.
     """
-    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
     exact = p.law  # the quasistatic tier runs the contact's law; the others its smooth form
+    if exact in RATE_STATE_LAWS:
+        raise ParameterError(
+            "contact.law", exact,
+            "a film law (bingham, arctan): simulate and explain solve Eq. (26); a rate-and-state "
+            "contact runs in `lfa-sim velocity-step`, `steady`, `stability-boundary`, and on the "
+            "instrument (`run`, `serve`)",
+        )  # fmt: skip
+    fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
     smooth = material.law(exact).smooth
     pl = Plan(model=model, law=smooth, error_target=error_target, stable=fa.stable)
     lam0 = fa.slow_eigenvalue
