@@ -5,14 +5,19 @@
 * :mod:`.interface`: the served instrument under load (round trips, subscribers, CPU);
 * :mod:`.abuse`: the served instrument under attack (memory, a bystander's round trips and blocks);
 * :mod:`.idle`: what an idle served instrument costs (CPU, and how far its clock runs);
-* :mod:`.sweep`: a sweep's points per second on 1 and 2 local dask workers.
+* :mod:`.sweep`: a sweep's points per second on 1 and 2 local dask workers;
+* :mod:`.rate_state`: a velocity step on the rate-and-state spring-slider against scipy, at equal error.
 """
 
 from .abuse import abuse
 from .idle import idle
 from .interface import interface
+from .rate_state import velocity_step_bench
 from .realtime import against_lsoda, realtime
 from .sweep import sweep_bench
 from .workprecision import plot, run
 
-__all__ = ["run", "plot", "realtime", "against_lsoda", "interface", "abuse", "idle", "sweep_bench"]
+__all__ = [
+    "run", "plot", "realtime", "against_lsoda", "interface", "abuse", "idle", "sweep_bench",
+    "velocity_step_bench",
+]  # fmt: skip

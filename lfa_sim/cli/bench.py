@@ -1,4 +1,5 @@
-"""The benchmarks: ``bench work-precision``, ``bench realtime``, ``bench interface``."""
+"""The benchmarks: ``bench work-precision``, ``realtime``, ``interface``, ``abuse``, ``idle``,
+``sweep``, ``velocity-step``."""
 
 from __future__ import annotations
 
@@ -156,6 +157,38 @@ def cmd_bench_sweep(args) -> int:
     return 0
 
 
+def cmd_bench_velocity_step(args) -> int:
+    from .. import bench
+
+    env = environment()
+    repeats = int(positive("--repeats", args.repeats, "", high=1000, low=1))
+    res = bench.velocity_step_bench(repeats, progress=log_for(args))
+    lines = [
+        "rsfmodel's velocity steps (1 -> 10 um/s at 10 s, 40 s on a 100 Hz grid), the spring-slider "
+        "without inertia;",
+        "error: max |mu - mu_ref| against scipy Radau at rtol 1e-13; medians of "
+        f"{res['repeats']} runs; rsfmodel is not in the registry: scipy on the same equations instead",
+        f"  {'law':<6} {'error':>7} {'lfa-sim ms':>11} {'DOP853 ms':>10} {'LSODA ms':>9} "
+        f"{'vs DOP853':>10} {'vs LSODA':>9}",
+    ]
+    for law, c in res["cases"].items():
+        at, sp = c["seconds_at_error"], c["speedup"]
+        for t in at["lfa-sim"]:
+
+            def ms(x):
+                return f"{x * 1e3:.2f}" if x else "-"
+
+            def rx(x):
+                return f"{x:.0f}x" if x else "-"
+
+            lines.append(
+                f"  {law:<6} {t:>7} {ms(at['lfa-sim'][t]):>11} {ms(at['DOP853'][t]):>10} "
+                f"{ms(at['LSODA'][t]):>9} {rx(sp['DOP853'][t]):>10} {rx(sp['LSODA'][t]):>9}"
+            )
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
 def register(sub) -> None:
     """The benchmarks' parsers."""
     bp = sub.add_parser(
@@ -225,3 +258,13 @@ def register(sub) -> None:
     ab.add_argument("--seconds", default="10", metavar="S", help="each attack's duration (default 10)")
     add_json(ab)
     ab.set_defaults(func=cmd_bench_abuse)
+    vs = bsub.add_parser(
+        "velocity-step",
+        help="a rate-and-state velocity step: lfa-sim against scipy DOP853 and LSODA at equal error",
+        description="rsfmodel's velocity-step examples (aging and slip laws) solved by lfa-sim's compiled "
+        "Radau and by scipy's DOP853 and LSODA with a numpy right-hand side, each at a ladder of "
+        "tolerances; prints the time each needs for an error of 1e-6, 1e-8 and 1e-10 in mu.",
+    )
+    vs.add_argument("--repeats", default="5", help="runs per point, the median taken (default 5)")
+    add_json(vs)
+    vs.set_defaults(func=cmd_bench_velocity_step)
