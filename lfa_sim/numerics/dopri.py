@@ -197,10 +197,20 @@ def dopri_integrate(
                     C[j, i] = h_used * acc
             th0 = ((g0 + k_out) / srate - t) / h_used
             dth = 1.0 / (srate * h_used)
-            for k in range(k_out, k_end):
-                th = th0 + (k - k_out) * dth
-                for i in range(m_out):
-                    y_out[k, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
+            if m_out == 2:
+                # the quasistatic tier's two states, written out: the per-sample cost of a
+                # long stick is this loop
+                a0, a1, a2, a3, ya = C[0, 0], C[1, 0], C[2, 0], C[3, 0], y[0]
+                b0, b1, b2, b3, yb = C[0, 1], C[1, 1], C[2, 1], C[3, 1], y[1]
+                for k in range(k_out, k_end):
+                    th = th0 + (k - k_out) * dth
+                    y_out[k, 0] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+                    y_out[k, 1] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+            else:
+                for k in range(k_out, k_end):
+                    th = th0 + (k - k_out) * dth
+                    for i in range(m_out):
+                        y_out[k, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
             k_out = k_end
         for i in range(n):
             y[i] = ynew[i]

@@ -30,7 +30,7 @@ from numba import njit
 from ..physics.parameters import I_M, I_VS
 from ..physics.systems import quasistatic_speed
 from .dopri import dopri_integrate
-from .kernels import MODE_AUTO, REDUCED
+from .kernels import MODE_AUTO, REDUCED, SPEED_TOL, interpolated_speeds
 from .radau import radau_integrate
 from .toolbox import CARRY_MODE, CARRY_PHASE, OK, SWITCHED, Result
 
@@ -88,12 +88,13 @@ def reduced_hybrid(
             )  # fmt: skip
             status, k_out, t = r.status, r.k_out, r.t
             yq[YQ_H] = r.h
-            vg = -1.0
-            for k in range(k0, k_out):
-                vg = quasistatic_speed(y_out[k, 0], y_out[k, 2], p, vg)
-                y_out[k, 1] = vg - vs
-                ext[0] = min(ext[0], abs(vg))
-                ext[1] = max(ext[1], y_out[k, 2])
+            if k_out > k0:
+                vmin = interpolated_speeds(
+                    y_out[k0:k_out, 0], y_out[k0:k_out, 2], y_out[k0:k_out, 1], vs, p, SPEED_TOL * atol[1]
+                )
+                ext[0] = min(ext[0], vmin)
+                for k in range(k0, k_out):
+                    ext[1] = max(ext[1], y_out[k, 2])
             vm = quasistatic_speed(yq[0], yq[1], p)
             y[0] = yq[0]
             y[1] = vm - vs

@@ -12,6 +12,8 @@ measures the integration error on every run.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -103,6 +105,68 @@ def quasistatic_speeds(x1, z, p):
         v = quasistatic_speed(x1[i], z[i], p, v)
         out[i] = v
     return out
+
+
+#: speeds on the slow manifold are interpolated linearly where that is within this fraction of
+#: the speed's absolute tolerance (checked at the midpoint of every interval filled)
+SPEED_TOL = 1e-3
+_MAX_DEPTH = 64
+
+
+@jit
+def interpolated_speeds(x1, z, out, offset, p, tol):
+    """``out[k] = v(x1[k], z[k]) - offset`` along a trajectory without inertia; returns min ``|v|``.
+
+    ``v`` is the law's inverse of the force balance (:func:`quasistatic_speed`): exact at the
+    ends and at midpoints, halving each interval until its midpoint's speed is within ``tol``
+    (m/s) of the straight line between its ends; the samples of an interval that passes are
+    filled from that line.  Where the speed hardly changes (a long stick) 10^5 samples take a
+    few dozen inversions instead of 10^5; where it does, every sample is exact.
+    """
+    n = x1.size
+    if n == 0:
+        return math.inf
+    v0 = quasistatic_speed(x1[0], z[0], p, -1.0)
+    out[0] = v0 - offset
+    vmin = abs(v0)
+    if n > 1:
+        v1 = quasistatic_speed(x1[n - 1], z[n - 1], p, v0)
+        out[n - 1] = v1 - offset
+        vmin = min(vmin, abs(v1))
+    st_lo = np.empty(_MAX_DEPTH, np.int64)
+    st_hi = np.empty(_MAX_DEPTH, np.int64)
+    st_lo[0] = 0
+    st_hi[0] = n - 1
+    top = 1
+    while top > 0:
+        top -= 1
+        lo = st_lo[top]
+        hi = st_hi[top]
+        if hi - lo <= 1:
+            continue
+        vlo = out[lo] + offset
+        vhi = out[hi] + offset
+        mid = (lo + hi) // 2
+        vm = quasistatic_speed(x1[mid], z[mid], p, vlo)
+        out[mid] = vm - offset
+        vmin = min(vmin, abs(vm))
+        w = (mid - lo) / (hi - lo)
+        if abs(vm - (vlo + w * (vhi - vlo))) <= tol or top + 2 > _MAX_DEPTH:
+            if not (vlo * vm > 0.0 and vm * vhi > 0.0):
+                vmin = 0.0  # the line crosses zero
+            dl = (vm - vlo) / (mid - lo)
+            for k in range(lo + 1, mid):
+                out[k] = vlo + (k - lo) * dl - offset
+            dh = (vhi - vm) / (hi - mid)
+            for k in range(mid + 1, hi):
+                out[k] = vm + (k - mid) * dh - offset
+        else:
+            st_lo[top] = lo
+            st_hi[top] = mid
+            st_lo[top + 1] = mid
+            st_hi[top + 1] = hi
+            top += 2
+    return vmin
 
 
 @jit

@@ -18,7 +18,8 @@ increments follow explicitly from the converged stages.
 Error estimate and step control follow Hairer & Wanner (RADAU5): the
 embedded estimate ``(mu/h I - J)^{-1} (f0 + sum_i E_i Z_i / h)``, refined
 once after a rejection, the step factor ``0.9 (2k_max+1)/(2k_max+k)
-err^(-1/4)`` and Gustafsson's predictive controller.  Dense output is the
+err^(-1/4)`` and Gustafsson's predictive controller; a step whose stage
+iteration contracted slowly does not grow by much (``THETA_GROW``).  Dense output is the
 collocation polynomial (uniformly of order 3 + 1 within the step).
 """
 
@@ -53,6 +54,12 @@ from .toolbox import (
 )
 
 NEWTON_MAXITER = 10
+# the next step grows at most to THETA_GROW_MAX * THETA_GROW / theta (and at least stays) when the
+# stage iteration of the accepted step contracted at a rate theta > THETA_GROW: without it, most
+# rejections on fig6 at rtol 1e-3 (518 of 526) were stage iterations that failed to converge
+# after the step had grown (38% of the steps; 23% with it, 24% -> 8% at rtol 1e-4)
+THETA_GROW = 0.05
+THETA_GROW_MAX = 2.0
 jit = njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
@@ -234,6 +241,7 @@ def radau_integrate(
         converged = False
         dn_old = -1.0
         thq_old = 1.0
+        theta = 0.0
         hfail = 0.5  # the step factor after a failed iteration: halve unless the rate says more
         faccon = max(faccon, 2.220446049250313e-16) ** 0.8  # the last step's rate, relaxed
         n_iter = 0
@@ -364,6 +372,10 @@ def radau_integrate(
         have_q = True
         h_prev = h
         factor = _step_factor(en, safety, h, h_old, err_old, rejected, newton_failed)
+        if theta > THETA_GROW:
+            # the stage iteration contracted slowly: a larger step would likely not converge
+            # (at loose tolerances most rejections were such failures, not the error)
+            factor = min(factor, max(1.0, THETA_GROW_MAX * THETA_GROW / theta))
         newton_failed = False
         h_old = h
         err_old = max(en, 1e-10)

@@ -139,6 +139,7 @@ class Run:
             kernels.QUASISTATIC: [sc["x1"], sc["z"]],
         }[self.tier]
         self.atol = np.array(scales) * self.rtol
+        self.speed_scale = float(sc["v"])  # m/s, of the speeds interpolated on the slow manifold
         self.stats = np.zeros(toolbox.N_STATS, dtype=np.int64)
         self.max_steps = max_steps
         if method not in STIFF_METHODS:
@@ -293,12 +294,20 @@ class Run:
             self.slowest_speed = min(self.slowest_speed, float(ext[0]))
         return y_out
 
+    def speeds(self, x1, z):
+        """The quasistatic tier's speeds (m/s) along ``(x1, z)``: exact wherever they change
+        faster than 1e-3 of their tolerance allows a straight line (:func:`kernels.interpolated_speeds`)."""
+        out = np.empty(np.size(x1))
+        tol = kernels.SPEED_TOL * self.rtol * self.speed_scale
+        kernels.interpolated_speeds(x1, z, out, 0.0, self.k, tol)
+        return out
+
     def columns(self, y_out):
         """``(x1, x_dot, z)`` from a block of the tier's state (m, m/s, m)."""
         x1 = y_out[:, 0]
         if self.tier == kernels.QUASISTATIC:
             z = y_out[:, 1]
-            v = kernels.quasistatic_speeds(x1, z, self.k)
+            v = self.speeds(x1, z)
         else:
             z = y_out[:, 2]
             v = y_out[:, 1] + self.k[I_VS]
@@ -398,7 +407,7 @@ def _simulate_tier(p, normal_force, drive_speed, duration, o: RunOptions) -> Tra
     y_out = run.advance_states(n_out, include_start=True)
     speeds = None
     if run.tier == kernels.QUASISTATIC:
-        speeds = kernels.quasistatic_speeds(y_out[:, 0], y_out[:, 1], run.k)
+        speeds = run.speeds(y_out[:, 0], y_out[:, 1])
         run.slowest_speed = float(np.min(np.abs(speeds)))
     from ..schema import domain_warnings
 
