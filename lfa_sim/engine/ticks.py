@@ -161,7 +161,10 @@ def ticks(
     # a classical rate-and-state contact: no indentation and no inertia (its inertia time is
     # microseconds), its state variables in y[1], y[2], on the generic ROS2
     rsf = md[MD_RATE_STATE] == 1
-    rs_tier = RS_QUASISTATIC if ideal else RS_SPRUNG
+    # the generic ROS2 runs the ideal loop's reduced tier and any rate-and-state contact; the
+    # scalar one the sprung tier
+    generic = rsf or ideal
+    generic_tier = (RS_QUASISTATIC if ideal else RS_SPRUNG) if rsf else REDUCED
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
     pmon = st[ST_MONITOR]
@@ -257,15 +260,12 @@ def ticks(
             k[I_U0] = 0.0
             k[I_UDOT] = u1 / dt
         if contact and not rigid:
-            if rsf:
+            if generic:
+                # one call site of the inlined generic stepper for both (each inlined copy costs
+                # seconds of the first compile)
                 status, h, ko, _ = ros2.ros2_integrate(
-                    rs_tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
-                    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
-                )  # fmt: skip
-            elif ideal:
-                status, h, ko, _ = ros2.ros2_integrate(
-                    REDUCED, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000, stats,
-                    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+                    generic_tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000,
+                    stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
                 )  # fmt: skip
             else:
                 status, h, ko, _ = sprung_ros2(

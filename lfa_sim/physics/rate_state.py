@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel_inline
+from ._jit import kernel
 from .parameters import (
     I_FN,
     I_KL,
@@ -73,7 +73,7 @@ def is_rate_state(law: str) -> bool:
 
 
 # -- compiled kernels --------------------------------------------------------------------------
-@kernel_inline
+@kernel
 def evolution(v, theta, dc, code):
     """``(theta', d theta'/d v, d theta'/d theta)`` of one state variable at speed ``v``."""
     av = abs(v)
@@ -88,7 +88,7 @@ def evolution(v, theta, dc, code):
     return -x * lx, g * sv * theta / dc, g * av / dc
 
 
-@kernel_inline
+@kernel
 def state_sum(th1, th2, p):
     """``Psi = mu0 + b ln(v0 th1 / Dc) + b2 ln(v0 th2 / Dc2)`` and its partials in ``th1, th2``."""
     v0 = p[I_RS_V0]
@@ -102,7 +102,7 @@ def state_sum(th1, th2, p):
     return psi, b / th1, d2
 
 
-@kernel_inline
+@kernel
 def speed_for_friction(mu, th1, th2, p):
     """The regularised law's inverse: ``(v, dv/dmu, dv/dth1, dv/dth2)`` at friction ``mu``.
 
@@ -121,7 +121,7 @@ def speed_for_friction(mu, th1, th2, p):
     return v, e * (1.0 + r) / a, -v * p1 / a, -v * p2 / a
 
 
-@kernel_inline
+@kernel
 def friction_regularised(v, th1, th2, p):
     """``(mu, dmu/dv, dmu/dth1, dmu/dth2)`` of ``a asinh(v / (2 v0) exp(Psi / a))``."""
     a = p[I_RS_A]
@@ -150,7 +150,7 @@ def friction_regularised(v, th1, th2, p):
 #   gives its speed; F_n is the operating point's and F_l = -k x1, or (``sprung``) both come
 #   from the leaf springs, pressed against a rigid surface by the piezo (no indentation)
 # inertial:    y = (x1, x2, th1, th2, W, D), x2 = x_dot - v_s, m x2' = -k x1 - mu F_n
-@kernel_inline
+@kernel
 def spring_forces(t, x1, p, sprung):
     """``(F_n, F_l, dF_n/dx1, dF_l/dx1, dF_n/dt, dF_l/dt)`` (N, N/m, N/s) on the tip."""
     if not sprung:
@@ -166,7 +166,7 @@ def spring_forces(t, x1, p, sprung):
 FN_FLOOR = 1e-12
 
 
-@kernel_inline
+@kernel
 def _friction_of_springs(t, x1, p, sprung):
     """``(mu, dmu/dx1, dmu/dt, F_n, F_l)`` of the tip's force balance ``mu = F_l / F_n``."""
     fn, fl, fnx, flx, fnt, flt = spring_forces(t, x1, p, sprung)
@@ -176,7 +176,7 @@ def _friction_of_springs(t, x1, p, sprung):
     return 0.0, 0.0, 0.0, fn, fl  # not pressed: the tip keeps its place
 
 
-@kernel_inline
+@kernel
 def quasistatic_rates(t, x1, th1, th2, p, sprung):
     """``(x1', th1', th2', W', D')`` without inertia; the friction's work is ``F_l x_dot``."""
     code = p[I_LAW]
@@ -190,7 +190,7 @@ def quasistatic_rates(t, x1, th1, th2, p, sprung):
     return v - p[I_VS], g1, g2, w, fl * v
 
 
-@kernel_inline
+@kernel
 def quasistatic_jacobian(t, x1, th1, th2, p, sprung, out):
     """The Jacobian of :func:`quasistatic_rates` into ``out`` (5 x 5, quadrature columns 0)."""
     code = p[I_LAW]
@@ -207,7 +207,7 @@ def quasistatic_jacobian(t, x1, th1, th2, p, sprung, out):
     out[4, 0], out[4, 1], out[4, 2] = flx * v + fl * vx, fl * v1, fl * v2
 
 
-@kernel_inline
+@kernel
 def quasistatic_time_derivative(t, x1, th1, th2, p):
     """``df/dt`` at fixed state under the leaf springs (the piezo moves): all five rates."""
     code = p[I_LAW]
@@ -220,7 +220,7 @@ def quasistatic_time_derivative(t, x1, th1, th2, p):
     return vt, gv1 * vt, gv2 * vt, flt * p[I_VS] + fnt * p[I_UDOT], flt * v + fl * vt
 
 
-@kernel_inline
+@kernel
 def inertial_rates(x1, x2, th1, th2, p):
     """``(x1', x2', th1', th2', W', D')`` with inertia, the regularised law."""
     code = p[I_LAW]
@@ -234,7 +234,7 @@ def inertial_rates(x1, x2, th1, th2, p):
     return x2, (fl - ff) / p[I_M], g1, g2, fl * p[I_VS], ff * v
 
 
-@kernel_inline
+@kernel
 def inertial_jacobian(x1, x2, th1, th2, p, out):
     """The Jacobian of :func:`inertial_rates` into ``out`` (6 x 6, quadrature columns 0)."""
     code = p[I_LAW]
