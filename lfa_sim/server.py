@@ -595,14 +595,17 @@ class Server:
 
 
 def _return_freed_memory():
-    """Large frames (a flood of them) are allocated by libzmq: have the C allocator map them
-    singly, so that their memory goes back to the system once read, instead of staying in a
-    fragmented heap (glibc; elsewhere nothing is done)."""
+    """Large frames (a flood of fetch replies) are allocated by libzmq: have the C allocator map
+    those over 1 MiB singly, so that their memory goes back to the system once sent, instead of
+    staying in a fragmented heap (glibc; elsewhere nothing is done).  Requests are at most
+    16 KiB (``ZMQ_MAXMSGSIZE``); a lower threshold (8 KiB) also mapped every block's arrays and
+    cost a fifth more CPU and round-trip time (bench interface, 60 s side by side: 6.3% of a core,
+    p50 0.75 / p99 2.41 ms against 5.1%, 0.64 / 2.18 ms)."""
     try:
         import ctypes
 
         libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 8 << 10)  # M_MMAP_THRESHOLD: 8 KiB
+        libc.mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD: 1 MiB
         return libc.malloc_trim
     except (OSError, AttributeError):
         return None
