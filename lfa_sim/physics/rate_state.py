@@ -208,6 +208,16 @@ def quasistatic_jacobian(t, x1, th1, th2, p, sprung, out):
 
 
 @kernel
+def quasistatic_speeds(x1, th1, th2, p, sprung, t):
+    """The speeds (m/s) of the tier without inertia along states ``(x1, th1, th2)`` at times ``t``."""
+    out = np.empty(x1.size)
+    for i in range(x1.size):
+        mu, _, _, _, _ = _friction_of_springs(t[i], x1[i], p, sprung)
+        out[i], _, _, _ = speed_for_friction(mu, th1[i], th2[i], p)
+    return out
+
+
+@kernel
 def quasistatic_time_derivative(t, x1, th1, th2, p):
     """``df/dt`` at fixed state under the leaf springs (the piezo moves): all five rates."""
     code = p[I_LAW]
@@ -339,11 +349,6 @@ def stability(params, normal_force, stiffness, speed, mass=0.0):
     return bool(np.all(lam.real < 0.0)), lam
 
 
-def kernel_law(p) -> int:
-    """The law's code in a kernel vector ``p``."""
-    return int(p[I_LAW])
-
-
 __all__ = [
     "AGING",
     "SLIP",
@@ -363,7 +368,5 @@ __all__ = [
     "inertial_rates",
     "inertial_jacobian",
     "quasistatic_time_derivative",
-    "I_FN",
-    "I_KL",
-    "I_M",
+    "quasistatic_speeds",
 ]

@@ -25,20 +25,7 @@ from ..errors import ParameterError
 from ..numerics import kernels, radau, toolbox
 from ..numerics.toolbox import N_STATS, S_JAC, S_REJECTED, S_RHS, S_STEPS
 from ..physics import rate_state as rs
-from ..physics.parameters import (
-    I_FN,
-    I_KL,
-    I_RS_A,
-    I_RS_B,
-    I_RS_B2,
-    I_RS_DC,
-    I_RS_DC2,
-    I_RS_MU0,
-    I_RS_V0,
-    I_VS,
-    Parameters,
-    kernel_vector,
-)
+from ..physics.parameters import I_FN, I_KL, I_VS, Parameters, kernel_vector
 
 MODELS = ("quasistatic", "inertial")
 #: samples integrated between checks for runaway
@@ -89,7 +76,7 @@ class LoadPoint:
     sample_rate: float = 100.0
 
 
-def _check(params, normal_force, stiffness, load, model):
+def _check(params, normal_force, stiffness, load, model, rtol):
     speeds, times, duration, sample_rate = load.speeds, load.times, load.duration, load.sample_rate
     if not rs.is_rate_state(params.law):
         raise ParameterError("contact.law", params.law, f"a rate-and-state law ({', '.join(rs.CODES)})")
@@ -108,6 +95,8 @@ def _check(params, normal_force, stiffness, load, model):
         raise ParameterError("times", times.tolist(), "step times rising from 0 s")
     if not (math.isfinite(duration) and duration > times[-1]):
         raise ParameterError("duration", duration, f"a time after the last step ({times[-1]:g} s)")
+    if not (math.isfinite(rtol) and 1e-14 <= rtol <= 0.1):
+        raise ParameterError("rtol", rtol, "a relative tolerance from 1e-14 to 0.1")
     if not (math.isfinite(sample_rate) and sample_rate > 0 and duration * sample_rate <= 5e7):
         raise ParameterError("sample_rate", sample_rate, "> 0 Hz, at most 5e7 samples in all")
     return speeds, times
@@ -130,7 +119,7 @@ def velocity_steps(
     (m/s, default 1e4 times the largest load-point speed): a slider faster than that has run
     away (the spring cannot stop it), and the run ends there.
     """
-    speeds, times = _check(params, normal_force, stiffness, load, model)
+    speeds, times = _check(params, normal_force, stiffness, load, model, rtol)
     duration, sample_rate = float(load.duration), float(load.sample_rate)
     v_init = float(speeds[0] if initial_speed is None else initial_speed)
     v_run = float(runaway_speed if runaway_speed is not None else 1e4 * speeds.max())
@@ -231,15 +220,9 @@ def velocity_steps(
 
 
 def _qs_speeds(y_out, p):
-    """The quasistatic tier's speeds (m/s) along its states (numpy, as ``rs.quasistatic_speed``)."""
-    with np.errstate(over="ignore"):
-        mu = -p[I_KL] * y_out[:, 0] / p[I_FN]
-        psi = p[I_RS_MU0] + p[I_RS_B] * np.log(p[I_RS_V0] * y_out[:, 1] / p[I_RS_DC])
-        if p[I_RS_B2] != 0.0:
-            psi = psi + p[I_RS_B2] * np.log(p[I_RS_V0] * y_out[:, 2] / p[I_RS_DC2])
-        am = np.abs(mu)
-        a = p[I_RS_A]
-        return np.sign(mu) * p[I_RS_V0] * np.exp((am - psi) / a) * (1.0 - np.exp(-2.0 * am / a))
+    """The quasistatic tier's speeds (m/s) along its states (the law's one compiled inverse)."""
+    x1 = np.ascontiguousarray(y_out[:, 0])
+    return rs.quasistatic_speeds(x1, y_out[:, 1].copy(), y_out[:, 2].copy(), p, False, np.zeros(x1.size))
 
 
 def _fastest(tier, y_out, k0, k1, p, v_run):

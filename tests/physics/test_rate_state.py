@@ -11,7 +11,7 @@ from lfa_sim.errors import ParameterError
 from lfa_sim.numerics import kernels
 from lfa_sim.numerics import ros2 as ros2_mod
 from lfa_sim.physics import rate_state as rs
-from lfa_sim.physics.parameters import I_FN, I_KL, I_TA, I_U0, I_UDOT, I_VS, Parameters, kernel_vector
+from lfa_sim.physics.parameters import I_FN, I_KL, I_TA, I_U0, I_UDOT, Parameters, kernel_vector
 from lfa_sim.trajectory.rate_state import LoadPoint, velocity_steps
 
 # rsfmodel's published velocity-step examples (its tests/rsf_tests.py): mu0 = 0.6, v0 = 1 um/s,
@@ -268,7 +268,6 @@ def test_analytic_jacobians_against_differences(law, tier):
         kernels.rhs(code, 2, t + 1e-6, y, pk, fp)
         kernels.rhs(code, 2, t - 1e-6, y, pk, fm)
         np.testing.assert_allclose(ft, (fp - fm) / 2e-6, rtol=1e-5, atol=1e-12 * np.abs(fp).max())
-    assert pk[I_VS] == 1e-5
 
 
 def test_regularised_law_is_the_logarithmic_one_away_from_rest():
@@ -307,5 +306,7 @@ def test_velocity_steps_refuse_bad_input_with_the_field_named():
         velocity_steps(p, 5e-3, 137.0, LoadPoint((1e-6, 1e-5), (0.5, 1.0), 2.0))
     with pytest.raises(ParameterError, match="duration"):
         velocity_steps(p, 5e-3, 137.0, LoadPoint((1e-6, 1e-5), (0.0, 1.0), 0.5))
+    with pytest.raises(ParameterError, match="rtol"):
+        velocity_steps(p, 5e-3, 137.0, LoadPoint((1e-6,), (0.0,), 1.0), rtol=0.0)
     with pytest.raises(ParameterError, match="contact.law"):
         velocity_steps(Parameters(), 5e-3, 137.0, LoadPoint((1e-6,), (0.0,), 1.0))
