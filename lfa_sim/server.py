@@ -9,7 +9,8 @@ The clock comes first.  Each turn of the loop handles requests for at most
 :data:`TURN_BUDGET` (or until the next block is due), then runs the clock, so
 that no traffic can stop the instrument's time or its data.  Every peer has a
 budget of handling time (:data:`PEER_RATE`, with a burst of :data:`PEER_BURST`),
-and all observers together one more (:data:`OBSERVERS_RATE`); a peer over it
+and all observers together one more (:data:`OBSERVERS_RATE`); the bytes a request
+brings and its reply takes count as time too (:data:`BYTE_COST`); a peer over it
 gets a short ``IsBusy`` reply without its request being unpacked.  The
 controller (the peer that uses the lease) has no such limit.  Request frames are
 refused before unpacking when longer than ``MAX_MESSAGE``, and a peer's queue is
@@ -30,6 +31,7 @@ import ipaddress
 import os
 import re
 import signal
+import socket
 import sys
 import time
 from collections import OrderedDict
@@ -48,6 +50,12 @@ TURN_BUDGET = 0.01  # s of request handling per turn before the clock runs again
 PEER_RATE = 0.05  # s of handling time per wall second one peer may use (its share of a core)
 PEER_BURST = 0.02  # s: the most a peer may use at once
 OBSERVERS_RATE = 0.2  # s per s, all observers together
+#: handling time charged to an observer per byte it sends or is sent (s/B): moving bytes costs the
+#: server's I/O thread and the kernel as much as a request costs its loop (a 10 MB fetch counts as
+#: 20 ms), so that fetches cannot move hundreds of MB/s past the budgets
+BYTE_COST = 2e-9
+THROTTLE_SLICE = 0.001  # s
+THROTTLE_READS = 32  # requests read per slice while the observers are over their budget
 FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its socket
 FETCH_ALL = 32 << 20  # ... and all peers together
 PEERS = 4096  # peers whose budgets are kept (the least recently heard from is forgotten)
@@ -211,6 +219,10 @@ class Server:
         self._trim = _return_freed_memory()
         self.peers: OrderedDict = OrderedDict()
         self.observers = Peer(tokens=OBSERVERS_RATE)
+        self._sent = 0  # bytes replied to the request being handled
+        self._slice = [0.0, 0]  # the throttle's slice: its start (monotonic s), requests read in it
+        self._resume = 0.0  # until then (monotonic s) the throttle reads no request
+        self._offences: OrderedDict = OrderedDict()  # connections that sent a message of many frames
         self.running = True
         self._keys_stamp = self._folder_stamp(o.client_keys)
         self._state = self.device.state
@@ -228,6 +240,7 @@ class Server:
         r.setsockopt(zmq.RCVHWM, 4)  # messages queued per peer: a flood waits in its TCP buffers
         r.setsockopt(zmq.SNDHWM, 256)  # replies queued per peer; past it, a peer that never reads loses them
         r.setsockopt(zmq.RCVBUF, 1 << 18)
+        r.setsockopt(zmq.SNDBUF, 1 << 18)
         r.setsockopt(zmq.ROUTER_MANDATORY, 0)
         # at most 100 blocks queued per subscriber, and a kernel buffer of a few blocks: a slow
         # subscriber then loses blocks (visibly, and fetchable from the ring) instead of
@@ -370,6 +383,7 @@ class Server:
         return p.token is not None and p.token == self.device.lease_token
 
     def _reply(self, ident, frame, track=False):
+        self._sent += len(frame)
         try:
             if track:
                 return self.router.send_multipart([ident, frame], zmq.NOBLOCK, copy=False, track=True)
@@ -379,31 +393,48 @@ class Server:
         return None
 
     def _handle(self, frames, now):
+        tick = time.perf_counter()
         ident = frames[0].bytes
         p = self._peer(ident, now)
         controller = self._is_controller(p)
-        if not controller:
-            self.observers.tokens = min(
-                OBSERVERS_RATE, self.observers.tokens + (now - self.observers.stamp) * OBSERVERS_RATE
-            )
-            self.observers.stamp = now
+        self._sent = 0
+        if controller:
+            self._answer(ident, frames, p, now)
+            return
+        self.observers.tokens = min(
+            OBSERVERS_RATE, self.observers.tokens + (now - self.observers.stamp) * OBSERVERS_RATE
+        )
+        self.observers.stamp = now
+        try:
             # over its own share, or (all observers being over theirs) among those using much
             if p.tokens < 0.0 or (self.observers.tokens < 0.0 and p.tokens < 0.5 * PEER_BURST):
                 rid = P._leading_id(frames[1].bytes) if len(frames) == 2 else None
                 v = P.leading_version(frames[1].bytes) if len(frames) == 2 else P.VERSION
                 self._reply(ident, P.encode_reply(rid, error=RATE_LIMITED, v=v))
-                return
-        tick = time.perf_counter()
-        try:
-            self._answer(ident, frames, p, now)
+            else:
+                self._answer(ident, frames, p, now)
         finally:
-            spent = time.perf_counter() - tick
-            if not controller:
-                p.tokens -= spent
-                self.observers.tokens -= spent
+            # what it cost, refusals included: the time and the bytes moved; a debt is kept for
+            # at most about a second of the rate that repays it
+            spent = time.perf_counter() - tick + BYTE_COST * (sum(len(f) for f in frames) + self._sent)
+            p.tokens = max(p.tokens - spent, -PEER_RATE)
+            self.observers.tokens = max(self.observers.tokens - spent, -OBSERVERS_RATE)
 
     def _answer(self, ident, frames, p: Peer, now):
         if len(frames) != 2:
+            # not a client of this protocol (a request is one frame, which ZeroMQ cannot bound in
+            # number): answered once; a second such message on the same connection closes it, as
+            # a frame over the size limit does, so that a flood of them pays a new connection
+            # every second message instead of streaming megabytes past the budgets
+            conn = _connection_of(frames[-1])
+            if conn is not None and conn in self._offences:
+                del self._offences[conn]
+                _drop_connection(conn)
+                return
+            if conn is not None:
+                self._offences[conn] = now
+                while len(self._offences) > PEERS:
+                    self._offences.popitem(last=False)
             self._reply(ident, P.encode_reply(None, error=P.ProtocolError("a request is one frame")))
             return
         frame = frames[1].bytes
@@ -474,8 +505,20 @@ class Server:
             p.fetches.append((tracker, len(out)))
 
     def _serve_requests(self, until: float):
-        """Requests, until none is waiting or ``until`` (monotonic s) has come."""
+        """Requests, until none is waiting or ``until`` (monotonic s) has come.  While the
+        observers together are over their budget, at most :data:`THROTTLE_READS` requests are
+        read per :data:`THROTTLE_SLICE`: a flood then waits in its senders' buffers instead of
+        taking the core from the clock and the controller (whose request, fair-queued among at
+        most one of each peer's, is among those read)."""
         while True:
+            if self.observers.tokens < 0.0:
+                now = time.monotonic()
+                if now - self._slice[0] >= THROTTLE_SLICE:
+                    self._slice = [now, 0]
+                if self._slice[1] >= THROTTLE_READS:
+                    self._resume = self._slice[0] + THROTTLE_SLICE
+                    return
+                self._slice[1] += 1
             try:
                 frames = self.router.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
@@ -531,7 +574,7 @@ class Server:
                 next_due = now
             wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
             secop_registered = self._register_secop(poller, secop_registered)
-            ready = dict(poller.poll(int(wait * 1000) if block_wall else 0))
+            ready = self._poll(poller, wait if block_wall else 0.0, now)
             if self.router in ready:
                 self._serve_requests(min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
@@ -556,6 +599,15 @@ class Server:
                     self._trim(0)
                 keys_checked = now
         self.close()
+
+    def _poll(self, poller, wait: float, now: float) -> dict:
+        """The sockets ready within ``wait`` s; while throttled, the command socket is not asked."""
+        if now < self._resume:  # throttled: the requests wait, the clock does not
+            time.sleep(min(self._resume - now, wait))
+            ready = dict(poller.poll(0))
+            ready.pop(self.router, None)
+            return ready
+        return dict(poller.poll(int(wait * 1000)))
 
     def _serve_secop(self, ready: dict, now: float):
         if self.secop:
@@ -609,6 +661,32 @@ def _return_freed_memory():
         return libc.malloc_trim
     except (OSError, AttributeError):
         return None
+
+
+def _connection_of(frame):
+    """``(fd, peer address)`` of the TCP connection ``frame`` came in on, or None."""
+    try:
+        fd = frame.get(zmq.SRCFD)
+        if not isinstance(fd, int) or fd < 0:
+            return None
+        with socket.socket(fileno=os.dup(fd)) as s:  # a duplicate: libzmq keeps (and closes) its own
+            return fd, s.getpeername()
+    except (zmq.ZMQError, AttributeError, ValueError, OSError):
+        return None
+
+
+def _drop_connection(conn) -> bool:
+    """Shut down the connection ``(fd, peer address)`` (libzmq then ends the peer's session as
+    for any broken connection), if that fd still carries it; False otherwise."""
+    fd, peer = conn
+    try:
+        with socket.socket(fileno=os.dup(fd)) as s:
+            if s.getpeername() != peer:
+                return False  # closed meanwhile, and the fd reused by another connection
+            s.shutdown(socket.SHUT_RDWR)
+            return True
+    except OSError:
+        return False
 
 
 def _digest(frame: bytes) -> bytes:

@@ -7,6 +7,15 @@ full rate (as fast as the server takes their frames).  Each row says what was
 sent, whether the server is alive and still sliding for its controller, the
 server's resident memory before and after, and the bystander's command round
 trip (p50, p99) and missed blocks during the attack.
+
+Attackers are usually on other machines.  Here they share one host, so where the
+processes run decides what is measured.  ``placement="split"`` (the default on
+two or more cores) keeps the attackers on the last core and the server and the
+bystander on the others, as if the attackers were elsewhere; ``"shared"`` lets
+every process run anywhere, the attackers at the lowest priority.  A last row
+measures the host alone under the same placement: a trivial ZeroMQ echo (no
+lfa-sim) pinged every 10 ms while eight processes spin, the floor under the
+bystander's numbers.
 """
 
 from __future__ import annotations
@@ -113,7 +122,31 @@ class _Attack:
         self.request(n, "fetch", args={"from_seq": a, "to_seq": a + 99})
 
 
-def _attacker(kind: str, endpoint: str, stop, counter):
+def _place(cpus):
+    """Run this process (and the threads it starts from now on) on ``cpus`` (None: anywhere)."""
+    if cpus:
+        os.sched_setaffinity(0, cpus)
+
+
+def _lowest_priority():
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+
+
+def placements(placement: str) -> tuple[set | None, set | None]:
+    """The cores of (the server and the bystander, the attackers) for ``placement``."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this system: everything shares
+        return None, None
+    if placement == "split" and len(cpus) >= 2:
+        return set(cpus[:-1]), {cpus[-1]}
+    return None, None
+
+
+def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None):
     """One attacker process: sends ``kind`` as fast as the server takes it, until ``stop``.
 
     It runs in the scheduler's idle class (or at the lowest priority): on a machine of two
@@ -122,12 +155,12 @@ def _attacker(kind: str, endpoint: str, stop, counter):
     the server (attackers are usually on other machines)."""
     import zmq
 
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
-        os.nice(19)
+    _place(cpus)
+    _lowest_priority()
     parent = os.getppid()
     a = _Attack(kind, endpoint)
+    ready.release()  # set up (its imports, its core, its priority): the attack starts on ``go``
+    go.wait()
     n = 0
     while not stop.is_set() and os.getppid() == parent:  # an orphan stops
         try:
@@ -143,8 +176,9 @@ def _attacker(kind: str, endpoint: str, stop, counter):
     a.s.close(linger=0)
 
 
-def _bystander(endpoint: str, stop, out):
+def _bystander(endpoint: str, stop, out, cpus=None):
     """The well-behaved controller: slides, pings every 10 ms, counts the blocks it receives."""
+    _place(cpus)
     import gc
     import threading
 
@@ -188,19 +222,109 @@ def _bystander(endpoint: str, stop, out):
     out.put(("result", {"pings": pings, "seqs": seqs, "state": state}))
 
 
-def abuse(seconds: float = 10.0, attackers: int = 8, progress=print) -> dict:
+def _spinner(stop, ready, cpus=None):
+    """A busy process that sends nothing: the load of an attacker without its traffic."""
+    _place(cpus)
+    _lowest_priority()
+    ready.release()
+    parent = os.getppid()
+    x = 0
+    while not stop.is_set() and os.getppid() == parent:
+        for _ in range(100000):
+            x += 1
+
+
+def _echo(endpoint: str, cpus=None):
+    import zmq
+
+    _place(cpus)
+    s = zmq.Context.instance().socket(zmq.ROUTER)
+    s.bind(endpoint)
+    parent = os.getppid()
+    while os.getppid() == parent:
+        if s.poll(500):
+            s.send_multipart(s.recv_multipart())
+
+
+def echo_floor(seconds: float, spinners: int, placement: str = "split") -> dict:
+    """The host alone: a trivial ZeroMQ echo's round trip (pinged every 10 ms) while ``spinners``
+    processes spin at the lowest priority, placed as the attackers are."""
+    import zmq
+
+    mine, theirs = placements(placement)
+    ctx = multiprocessing.get_context("spawn")
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    echo = ctx.Process(target=_echo, args=(endpoint, mine), daemon=True)
+    echo.start()
+    stop, ready = ctx.Event(), ctx.Semaphore(0)
+    procs = [ctx.Process(target=_spinner, args=(stop, ready, theirs), daemon=True) for _ in range(spinners)]
+    old = os.sched_getaffinity(0) if mine else None
+    try:
+        _place(mine)
+        c = zmq.Context().socket(zmq.DEALER)
+        c.setsockopt(zmq.LINGER, 0)
+        c.connect(endpoint)
+        c.send(b"x")
+        if not c.poll(30000):
+            raise RuntimeError("the echo process did not answer")
+        c.recv()
+        for p in procs:
+            p.start()
+        _await(ready, spinners)
+        time.sleep(0.5)
+        rtt = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            tick = time.perf_counter()
+            c.send(b"x")
+            if c.poll(5000):
+                c.recv()
+            rtt.append(time.perf_counter() - tick)
+            time.sleep(0.01)
+        c.close(linger=0)
+    finally:
+        stop.set()
+        for p in procs:
+            p.join(10)
+        echo.terminate()
+        echo.join(10)
+        if old:
+            os.sched_setaffinity(0, old)
+    r = np.array(rtt) * 1e3
+    return {
+        "pings": int(r.size),
+        "p50_ms": float(np.percentile(r, 50)),
+        "p99_ms": float(np.percentile(r, 99)),
+    }
+
+
+def abuse(
+    seconds: float = 10.0, attackers: int = 8, progress=print, placement: str = "split", only=None
+) -> dict:
+    """Every attack of :data:`ATTACKS` (or those named in ``only``) against a served fig6."""
+    if placement not in ("split", "shared"):
+        raise ValueError(f"placement: {placement!r}; expected 'split' or 'shared'")
+    for name in only or ():
+        if name not in ATTACKS:
+            raise ValueError(f"attack: {name!r}; expected one of {', '.join(ATTACKS)}")
+    mine, theirs = placements(placement)
     p1, p2 = free_port(), free_port()
     endpoint = f"tcp://127.0.0.1:{p1}"
     cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", "fig6", "--bind", endpoint,
            "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime"]  # fmt: skip
-    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=(lambda: _place(mine)) if mine else None,
+    )
     ctx = multiprocessing.get_context("spawn")
     rows = []
     try:
         _wait_for(endpoint)
         _fill_ring(endpoint)
         stop_by, out = ctx.Event(), ctx.Queue()
-        by = ctx.Process(target=_bystander, args=(endpoint, stop_by, out), daemon=True)
+        by = ctx.Process(target=_bystander, args=(endpoint, stop_by, out, mine), daemon=True)
         by.start()
         assert out.get(timeout=120)[0] == "ready"
         time.sleep(2.0)
@@ -209,16 +333,19 @@ def abuse(seconds: float = 10.0, attackers: int = 8, progress=print) -> dict:
         time.sleep(seconds)
         windows[0] = (*windows[0][:2], time.monotonic(), 0)
         rss["none (baseline)"] = (rss["none (baseline)"][0], _rss(server.pid))
-        for kind in ATTACKS:
+        for kind in [k for k in ATTACKS if not only or k in only]:
             progress(f"  attack: {kind} ...")
             before = _rss(server.pid)
-            stop, counter = ctx.Event(), ctx.Value("q", 0)
+            go, stop, ready, counter = ctx.Event(), ctx.Event(), ctx.Semaphore(0), ctx.Value("q", 0)
             procs = [
-                ctx.Process(target=_attacker, args=(kind, endpoint, stop, counter)) for _ in range(attackers)
+                ctx.Process(target=_attacker, args=(kind, endpoint, go, stop, ready, counter, theirs))
+                for _ in range(attackers)
             ]
-            t0 = time.monotonic()
             for p in procs:
                 p.start()
+            _await(ready, attackers)  # started, imported and placed: only the attack is measured
+            t0 = time.monotonic()
+            go.set()
             time.sleep(seconds)
             peak = _rss(server.pid)
             stop.set()
@@ -256,16 +383,34 @@ def abuse(seconds: float = 10.0, attackers: int = 8, progress=print) -> dict:
                     "blocks_missed": missed,
                 }
             )
+        server.terminate()
+        server.wait(10)
+        progress("  the host alone: a trivial echo while eight processes spin ...")
+        floor = echo_floor(seconds, attackers, placement)
         return {
             "seconds_per_attack": seconds,
             "attackers": attackers,
+            "placement": placement,
+            "cores": {
+                "server_and_bystander": sorted(mine) if mine else "any",
+                "attackers": sorted(theirs) if theirs else "any",
+            },
+            "echo_floor": floor,
             "rows": rows,
             "server_alive": alive,
             "bystander_still_sliding": res["state"] == "sliding",
         }
     finally:
-        server.terminate()
-        server.wait(10)
+        if server.poll() is None:
+            server.terminate()
+            server.wait(10)
+
+
+def _await(ready, n: int, timeout: float = 120.0):
+    """Until ``n`` processes have released ``ready``."""
+    for _ in range(n):
+        if not ready.acquire(timeout=timeout):
+            raise RuntimeError("an attacker process did not start")
 
 
 def _fill_ring(endpoint: str):
@@ -296,4 +441,4 @@ def _wait_for(endpoint: str):
             time.sleep(0.2)
 
 
-__all__ = ["abuse", "ATTACKS"]
+__all__ = ["abuse", "echo_floor", "placements", "ATTACKS"]

@@ -99,10 +99,24 @@ def cmd_bench_abuse(args) -> int:
     env = environment()
 
     seconds = positive("--seconds", args.seconds, "s", high=600)
-    res = bench.abuse(seconds, progress=log_for(args))
+    from ..bench.abuse import ATTACKS
+    from ..errors import ParameterError
+
+    for name in args.attack or ():
+        if name not in ATTACKS:
+            raise ParameterError("--attack", name, "one of: " + ", ".join(ATTACKS))
+    res = bench.abuse(seconds, progress=log_for(args), placement=args.placement, only=args.attack)
+    cores = res["cores"]
+    where = (
+        f"the attackers on core(s) {cores['attackers']}, "
+        f"the server and the bystander on {cores['server_and_bystander']}"
+        if res["placement"] == "split" and cores["attackers"] != "any"
+        else "every process on any core, the attackers at the lowest priority"
+    )
     lines = [
         f"{res['attackers']} attackers, {res['seconds_per_attack']:g} s per attack; a bystander controller "
         "slides, pings every 10 ms and subscribes",
+        f"placement {res['placement']}: {where}",
         f"{'attack':<22} {'sent':>9} {'alive':>5} {'RSS MB before/after':>20} {'p50 ms':>7} {'p99 ms':>7} "
         f"{'missed':>6}",
     ]
@@ -113,8 +127,15 @@ def cmd_bench_abuse(args) -> int:
             f"{r['rss_before_MB']:>9.0f} / {r['rss_after_MB']:<8.0f} {fmt(r['bystander_p50_ms']):>7} "
             f"{fmt(r['bystander_p99_ms']):>7} {r['blocks_missed']:>6}"
         )
+    fl = res["echo_floor"]
     lines.append(
-        f"the bystander still sliding at the end: {'yes' if res['bystander_still_sliding'] else 'NO'}"
+        f"{'host alone (echo, spin)':<22} {'-':>9} {'-':>5} {'-':>20} "
+        f"{fl['p50_ms']:>7.2f} {fl['p99_ms']:>7.2f} {'-':>6}"
+    )
+    lines.append(
+        f"the bystander still sliding at the end: {'yes' if res['bystander_still_sliding'] else 'NO'}; "
+        f"the last row is a trivial ZeroMQ echo (no lfa-sim) pinged every 10 ms while {res['attackers']} "
+        "processes spin, placed as the attackers: the host's own floor"
     )
     emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
@@ -253,9 +274,24 @@ def register(sub) -> None:
         description="Serve fig6 at real time with a bystander controller sliding, pinging every 10 ms "
         "and subscribed; run each attack from eight attacker processes at full rate; print, per attack, "
         "whether the server lives, its memory before and after, the bystander's round-trip p50/p99 and "
-        "missed blocks.",
+        "missed blocks; last, the host's own floor (a trivial echo while eight processes spin).",
     )
     ab.add_argument("--seconds", default="10", metavar="S", help="each attack's duration (default 10)")
+    ab.add_argument(
+        "--placement",
+        choices=("split", "shared"),
+        default="split",
+        help="split (default): the attackers on the last core, the server and the bystander on the others, "
+        "as if the attackers were on other machines; shared: every process on any core, the attackers at "
+        "the lowest priority (on a small host this measures its scheduler more than the server)",
+    )
+    ab.add_argument(
+        "--attack",
+        action="append",
+        metavar="NAME",
+        help="run only this attack (repeatable; the names are the table's first column, e.g. "
+        "'fetch the ring'); default: all",
+    )
     add_json(ab)
     ab.set_defaults(func=cmd_bench_abuse)
     vs = bsub.add_parser(

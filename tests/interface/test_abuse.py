@@ -17,6 +17,7 @@ import msgpack
 import numpy as np
 import pytest
 import zmq
+import zmq.utils.monitor
 from lfa_driver import LFA, LFAError, SessionChanged, StateChanged
 
 from tests.interface.conftest import ServerProcess, free_ports
@@ -180,7 +181,7 @@ def test_a_fetch_refused_while_its_data_wait_unread_says_so(server_factory):
     refused = [r for r in replies if not r["ok"]]
     assert refused and all(r["error"]["class"] == "IsBusy" for r in refused)
     # the reason: its data waiting unread (or, past that, its share of the server)
-    assert any("read the replies" in r["error"]["text"] for r in refused)
+    assert any("read the replies" in r["error"]["text"] and r["error"]["field"] == "args" for r in refused)
 
 
 # -- 4. a full disk while recording ---------------------------------------------------------------------
@@ -465,6 +466,65 @@ def test_clients_fetching_the_whole_ring_leave_a_bystander_answered(server_facto
         for t in threads:
             t.join()
     assert worst < 5.0  # every ping answered within the driver's deadline (bench abuse times it)
+
+
+def test_the_bytes_an_observer_fetches_count_against_its_budget(server_factory):
+    # fetches of 100 blocks (about 7 MB each), read as they come: charged for the bytes as well
+    # as the time, one peer gets at most its burst and then its rate's worth; charged for the
+    # time alone (about 1 ms each) it got every one (a loaded machine serves fewer, never more)
+    from lfa_sim.server import BYTE_COST, PEER_BURST, PEER_RATE
+
+    srv = server_factory(speed="20").wait_ready()
+    time.sleep(3.0)  # the ring fills
+    s = dealer(srv.endpoint)
+    seq = ask(s, "status", 0)["value"]["seq"]
+    served = busy = 0
+    size = 0
+    tick = time.monotonic()
+    for i in range(1, 41):
+        s.send(
+            P.encode_request(P.Request(id=i, op="fetch", args={"from_seq": seq - 500, "to_seq": seq - 401}))
+        )
+        assert s.poll(30000)
+        raw = s.recv()
+        msg = P.decode_reply(raw)
+        if msg["ok"]:
+            served += 1
+            size = len(raw)
+        else:
+            assert (msg["error"]["class"], msg["error"]["field"]) == ("IsBusy", "rate")
+            busy += 1
+    elapsed = time.monotonic() - tick
+    s.close(linger=0)
+    cost = BYTE_COST * size
+    assert size > 5e6 and served >= 1
+    assert served <= 1 + (PEER_BURST + elapsed * PEER_RATE) / cost, (served, busy, elapsed)
+    assert busy > 0
+
+
+def test_a_second_message_of_many_frames_drops_the_connection(server_factory):
+    srv = server_factory().wait_ready()
+    s = zmq.Context.instance().socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    events = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)  # before it connects
+    s.connect(srv.endpoint)
+    try:
+        assert events.poll(10000)
+        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
+        s.send_multipart([b"\x01" * 1000] * 20)
+        assert s.poll(10000)
+        assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"  # the first is answered
+        assert not events.poll(500)  # and the connection kept
+        s.send_multipart([b"\x01" * 1000] * 20)
+        assert events.poll(10000)  # the second ends it
+        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_DISCONNECTED
+        assert events.poll(10000)  # the socket connects again, and a request is answered as ever
+        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
+        assert ask(s, "ping", 7)["ok"]
+    finally:
+        s.disable_monitor()
+        events.close(linger=0)
+        s.close(linger=0)
 
 
 # -- low ------------------------------------------------------------------------------------------
