@@ -699,7 +699,7 @@ def _loading_notice() -> str:
     ticks = os.path.join(os.path.dirname(os.path.abspath(__file__)), "engine", "ticks.py")
     if _cache.is_compiled(ticks, "ticks"):
         return "lfa-sim: loading the instrument"
-    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 10-40 s)"
+    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 5-20 s)"
 
 
 def serve(options: ServeOptions | None = None, **kw):

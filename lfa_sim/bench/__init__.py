@@ -6,10 +6,12 @@
 * :mod:`.abuse`: the served instrument under attack (memory, a bystander's round trips and blocks);
 * :mod:`.idle`: what an idle served instrument costs (CPU, and how far its clock runs);
 * :mod:`.sweep`: a sweep's points per second on 1 and 2 local dask workers;
-* :mod:`.rate_state`: a velocity step on the rate-and-state spring-slider against scipy, at equal error.
+* :mod:`.rate_state`: a velocity step on the rate-and-state spring-slider against scipy, at equal error;
+* :mod:`.coldstart`: each entry point on an empty kernel cache, then on the warm one.
 """
 
 from .abuse import abuse
+from .coldstart import cold_start
 from .idle import idle
 from .interface import interface
 from .rate_state import velocity_step_bench
@@ -19,5 +21,5 @@ from .workprecision import plot, run
 
 __all__ = [
     "run", "plot", "realtime", "against_lsoda", "interface", "abuse", "idle", "sweep_bench",
-    "velocity_step_bench",
+    "velocity_step_bench", "cold_start",
 ]  # fmt: skip

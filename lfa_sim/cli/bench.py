@@ -141,6 +141,24 @@ def cmd_bench_abuse(args) -> int:
     return 0
 
 
+def cmd_bench_cold_start(args) -> int:
+    from .. import bench
+    from ..bench.coldstart import ENTRIES
+    from ..errors import ParameterError
+
+    env = environment()
+    for name in args.entry or ():
+        if name not in ENTRIES:
+            raise ParameterError("--entry", name, "one of: " + ", ".join(ENTRIES))
+    res = bench.cold_start(tuple(args.entry or ENTRIES), progress=log_for(args))
+    lines = ["each entry as a fresh process, on an empty kernel cache (cold) and then on the one it filled:"]
+    lines.append(f"  {'entry':<45} {'cold s':>7} {'warm s':>7}")
+    for r in res["entries"].values():
+        lines.append(f"  {r['what']:<45} {r['cold_s']:>7.1f} {r['warm_s']:>7.2f}")
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
 def cmd_bench_idle(args) -> int:
     from .. import bench
 
@@ -268,6 +286,18 @@ def register(sub) -> None:
     bd.add_argument("--seconds", default="10", metavar="S", help="wall time per pace (default 10)")
     add_json(bd)
     bd.set_defaults(func=cmd_bench_idle)
+    cs = bsub.add_parser(
+        "cold-start",
+        help="each entry point (serve, run, simulate) on an empty kernel cache, then warm",
+        description="Run each entry point as a fresh process with an empty temporary kernel cache "
+        "(NUMBA_CACHE_DIR), then again with the cache it filled; print the wall time of each: serve "
+        "fig6 until it answers identify, run fig6 --duration 2, simulate (the default scene, 20 s).",
+    )
+    cs.add_argument(
+        "--entry", action="append", metavar="NAME", help="serve, run or simulate (repeatable; default all)"
+    )
+    add_json(cs)
+    cs.set_defaults(func=cmd_bench_cold_start)
     ab = bsub.add_parser(
         "abuse",
         help="the served instrument under attack: memory, a bystander's round trips and missed blocks",

@@ -118,7 +118,7 @@ COMPILES = {
     "tick loop": (("engine/ticks.py", "ticks"),),
     "integrators": (("numerics/radau.py", "radau_integrate"), ("numerics/dopri.py", "dopri_integrate")),
 }
-COMPILE_TIME = {"tick loop": "10-40 s", "integrators": "15-60 s"}
+COMPILE_TIME = {"tick loop": "5-20 s", "integrators": "10-40 s"}
 
 
 def compile_notice(what: str) -> str | None:

@@ -80,13 +80,14 @@ def cmd_simulate(args) -> int:
         if ext not in (".h5", ".hdf5", ".csv", ".png"):
             raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
     opts = dict(model=args.model, sample_rate=rate, rtol=rtol, error_target=target, start=args.start)
-    compile_s = 0.0
-    if announce_compile("integrators"):
-        # a short run through the same kernels compiles them, so that the time reported for the
-        # solve below is the solve's
-        tick = time.perf_counter()
-        simulate(p, fn, vs, min(duration, max(0.01, 2.0 / rate)), **opts)
-        compile_s = time.perf_counter() - tick
+    announce_compile("integrators")
+    # a short run through the same kernels compiles what they need (each tier's integrator is
+    # compiled apart, on its first use), so that the time reported for the solve below is the
+    # solve's; warm, it takes milliseconds
+    tick = time.perf_counter()
+    simulate(p, fn, vs, min(duration, max(0.01, 2.0 / rate)), **opts)
+    compile_s = time.perf_counter() - tick
+    compile_s = compile_s if compile_s > 0.5 else 0.0
     tr = simulate(p, fn, vs, duration, **opts)
     res = analyse(tr)
     payload = {

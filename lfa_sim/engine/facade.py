@@ -195,11 +195,13 @@ class Engine:
         state = dict(y=np.zeros(5), es=es, md=md, pz=pz, ctl=np.zeros(N_CONTROLLER), stg=stg, filt=filt)
         self._s = State(**state, **_components(true, State, state, lambda c: c.new_state()))
         q = daq.oversampling
-        # the ideal loop runs the generic ROS2 on the reduced tier; the finite loop the
-        # scalar one on the sprung tier, whose Jacobian cache is wc
+        # the ideal loop and a rate-and-state contact run the generic ROS2 (wc None: the tick
+        # loop is compiled with it alone); the finite loop the scalar one on the sprung tier,
+        # whose Jacobian cache is wc
         f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate = ros2.workspace(5, 3)
+        wc = None if (rsf or nominal.loop.ideal) else sprung_cache()
         self._w = Work(
-            stats=np.zeros(N_STATS, np.int64), wc=sprung_cache(), t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
+            stats=np.zeros(N_STATS, np.int64), wc=wc, t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
             f0=f0, f1=f1, k1=k1, k2=k2, u=u, ynew=ynew, ft=ft, J=J, M=M, piv=piv, jstate=jstate,
         )  # fmt: skip
         self.seq = 0

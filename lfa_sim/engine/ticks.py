@@ -24,7 +24,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from ..instrument.controller import LOOP_GAIN, LOOP_HIGH, LOOP_SETPOINT, pi_bumpless, pi_step
 from ..instrument.daq import (
@@ -135,6 +136,88 @@ Work = namedtuple("Work", "stats wc t_sub y_sub f0 f1 k1 k2 u ynew ft J M piv js
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
 
+def _contact_step(
+    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
+):
+    """The contact over one period ``(t, t + dt]``, with its analog points ``t_sub`` into
+    ``y_sub``: ``(status, h, points done)``.  ``wc`` None: the generic ROS2 on ``tier`` (the
+    ideal loop's reduced tier, any rate-and-state contact); otherwise the scalar ROS2 of the
+    sprung tier, ``wc`` its Jacobian cache.  Chosen by type when the tick loop is compiled, so
+    that each compiles one stepper only: the sprung tier's loop never builds the generic one's
+    array kernels for every tier (nor the other way round), which halves the first compile of
+    ``lfa-sim serve`` on a ploughing scene."""
+    raise NotImplementedError("compiled only: called from the tick loop")
+
+
+@overload(_contact_step, jit_options={"nogil": True, "error_model": "numpy"})
+def _contact_step_typed(
+    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
+):
+    if isinstance(wc, types.NoneType):
+
+        def generic(
+            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+            f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+        ):  # fmt: skip
+            status, h, ko, _ = ros2.ros2_integrate(
+                tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, h, dt, 1000000,
+                stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+            )  # fmt: skip
+            return status, h, ko
+
+        return generic
+
+    def sprung(
+        wc,
+        tier,
+        y,
+        t,
+        dt,
+        t_sub,
+        y_sub,
+        k,
+        rtol,
+        atol,
+        h,
+        stats,
+        f0,
+        f1,
+        k1,
+        k2,
+        u,
+        ynew,
+        ft,
+        J,
+        M,
+        piv,
+        jstate,
+    ):
+        status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
+        return status, h, ko
+
+    return sprung
+
+
+def _fresh_jacobian(wc, jstate):
+    """Mark the stepper's Jacobian stale (a landing): ``wc``'s if given, else ``jstate``'s."""
+    raise NotImplementedError("compiled only: called from the tick loop")
+
+
+@overload(_fresh_jacobian, inline="always")
+def _fresh_jacobian_typed(wc, jstate):
+    if isinstance(wc, types.NoneType):
+
+        def generic(wc, jstate):
+            jstate[ros2.J_AGE] = 1e9
+
+        return generic
+
+    def sprung(wc, jstate):
+        wc[WC_AGE] = 1e9
+
+    return sprung
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def ticks(
     n,
@@ -161,9 +244,9 @@ def ticks(
     # a classical rate-and-state contact: no indentation and no inertia (its inertia time is
     # microseconds), its state variables in y[1], y[2], on the generic ROS2
     rsf = md[MD_RATE_STATE] == 1
-    # the generic ROS2 runs the ideal loop's reduced tier and any rate-and-state contact; the
-    # scalar one the sprung tier
-    generic = rsf or ideal
+    # the generic ROS2 runs the ideal loop's reduced tier and any rate-and-state contact (the
+    # engine passes ``wc`` None), the scalar one the sprung tier (``wc`` its Jacobian cache):
+    # see _contact_step
     generic_tier = (RS_QUASISTATIC if ideal else RS_SPRUNG) if rsf else REDUCED
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
@@ -249,8 +332,7 @@ def ticks(
             else:
                 y[2] = LANDING_SEED
             es[E_H] = min(es[E_H], 1e-7)
-            jstate[ros2.J_AGE] = 1e9  # a fresh Jacobian
-            wc[WC_AGE] = 1e9
+            _fresh_jacobian(wc, jstate)
         elif contact and rsf and not ideal and u1 <= 0.0:
             contact = False  # lifted off the rigid surface of a rate-and-state contact
         elif contact and not rsf:
@@ -260,17 +342,10 @@ def ticks(
             k[I_U0] = 0.0
             k[I_UDOT] = u1 / dt
         if contact and not rigid:
-            if generic:
-                # one call site of the inlined generic stepper for both (each inlined copy costs
-                # seconds of the first compile)
-                status, h, ko, _ = ros2.ros2_integrate(
-                    generic_tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, es[E_H], dt, 1000000,
-                    stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
-                )  # fmt: skip
-            else:
-                status, h, ko, _ = sprung_ros2(
-                    y, t, t + dt, t_sub, y_sub, k, rtol, atol, es[E_H], dt, 1000000, stats, wc
-                )
+            status, h, ko = _contact_step(
+                wc, generic_tier, y, t, dt, t_sub, y_sub, k, rtol, atol, es[E_H], stats,
+                f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+            )  # fmt: skip
             es[E_H] = h
             if status == STEP_TOO_SMALL and not ideal and not rsf and y[2] < PULL_OFF_DEPTH:
                 # pulled off: the 1/z terms of Eq. (26) make the last nanometres singular;

@@ -22,13 +22,12 @@ from .kernels import (
     MODE_BACKWARD,
     MODE_FORWARD,
     MODE_STICK,
-    QUASISTATIC,
     inertia_time,
-    rhs,
+    quasistatic_rhs,
     slip_speed_signed,
     stick_margin,
 )
-from .tableaus import DOPRI_A, DOPRI_C, DOPRI_E, DOPRI_P
+from .tableaus import DOPRI_A, DOPRI_E, DOPRI_P
 from .toolbox import (
     CARRY_MODE,
     MAX_STEPS,
@@ -95,7 +94,7 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
             for j in range(s):
                 acc += DOPRI_A[s, j] * K[j, i]
             u[i] = y[i] + h * acc
-        rhs(QUASISTATIC, mode, t + DOPRI_C[s] * h, u, p, K[s])
+        quasistatic_rhs(mode, u, p, K[s])
     for i in range(n):
         ynew[i] = u[i]  # stage 7 is evaluated at the fifth-order solution (FSAL)
 
@@ -126,7 +125,7 @@ def dopri_integrate(
     k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
     if mode == MODE_AUTO and is_set_valued(p):
         mode = initial_mode(y, p)
-    rhs(QUASISTATIC, mode, t, y, p, f0)
+    quasistatic_rhs(mode, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
         carry[CARRY_MODE] = mode
@@ -223,7 +222,7 @@ def dopri_integrate(
                 mode = MODE_FORWARD if y[0] < 0.0 else MODE_BACKWARD
             else:
                 mode = MODE_STICK
-            rhs(QUASISTATIC, mode, t, y, p, f0)
+            quasistatic_rhs(mode, y, p, f0)
             stats[S_RHS] += 1
             h = max(h_used, 1e-6 * h)
         else:

@@ -62,6 +62,10 @@ def reduced_hybrid(
     atol_q[1] = atol[2]
     t = t0
     phase = carry[CARRY_PHASE]
+    # the manifold phase's output (x1, z), contiguous, and its n_ctrl (2) not a literal:
+    # dopri_integrate then has the quasistatic tier's signature and compiles once (a strided
+    # view of y_out, or the literal 2, compiled it again)
+    yq_out = np.empty((0, 2))
     while True:
         if phase == INERTIAL:
             r = radau_integrate(
@@ -82,12 +86,17 @@ def reduced_hybrid(
         else:
             k0 = k_out
             carry[CARRY_MODE] = MODE_AUTO
+            if yq_out.shape[0] != y_out.shape[0]:
+                yq_out = np.empty((y_out.shape[0], 2))
             r = dopri_integrate(
-                yq[:YQ_H], t, t1, g0, srate, k_out, y_out[:, 0::2], p, rtol, atol_q, 2, yq[YQ_H], hmax,
+                yq[:YQ_H], t, t1, g0, srate, k_out, yq_out, p, rtol, atol_q, atol_q.size, yq[YQ_H], hmax,
                 max_steps, stats, carry, tau_switch,
             )  # fmt: skip
             status, k_out, t = r.status, r.k_out, r.t
             yq[YQ_H] = r.h
+            for k in range(k0, k_out):
+                y_out[k, 0] = yq_out[k, 0]
+                y_out[k, 2] = yq_out[k, 1]
             if k_out > k0:
                 vmin = interpolated_speeds(
                     y_out[k0:k_out, 0], y_out[k0:k_out, 2], y_out[k0:k_out, 1], vs, p, SPEED_TOL * atol[1]

@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from ..physics import rate_state as rs
 from ..physics.contact import friction_area_k, friction_area_slope_k
@@ -184,70 +185,210 @@ def extremes(y_out, iz, vs, has_speed):
     return vmin, zmax
 
 
+# -- the right-hand side and the Jacobian of each tier, augmented (state + W + D) -------------
 @jit
-def rhs(tier, mode, t, y, p, out):
-    """Right-hand side of the augmented system (state + W + D)."""
+def _rhs_full(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4], out[5] = full_rates(y[0], y[1], y[2], y[3], p)
+
+
+@jit
+def _rhs_reduced(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4] = reduced_rates(y[0], y[1], y[2], p)
+
+
+@jit
+def _rhs_sprung(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
+
+
+@jit
+def _rhs_rs_quasistatic(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(t, y[0], y[1], y[2], p, False)
+
+
+@jit
+def _rhs_rs_sprung(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(t, y[0], y[1], y[2], p, True)
+
+
+@jit
+def _rhs_rs_inertial(mode, t, y, p, out):
+    out[0], out[1], out[2], out[3], out[4], out[5] = rs.inertial_rates(y[0], y[1], y[2], y[3], p)
+
+
+@jit
+def quasistatic_rhs(mode, y, p, out):
+    """The quasistatic tier's right-hand side (DOPRI5 calls it alone: it compiles no other
+    tier's kernels)."""
     vs = p[I_VS]
-    if tier == FULL:
-        out[0], out[1], out[2], out[3], out[4], out[5] = full_rates(y[0], y[1], y[2], y[3], p)
-    elif tier == REDUCED:
-        out[0], out[1], out[2], out[3], out[4] = reduced_rates(y[0], y[1], y[2], p)
-    elif tier == SPRUNG:
-        out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
-    elif tier == RS_QUASISTATIC or tier == RS_SPRUNG:
-        out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(
-            t, y[0], y[1], y[2], p, tier == RS_SPRUNG
-        )
-    elif tier == RS_INERTIAL:
-        out[0], out[1], out[2], out[3], out[4], out[5] = rs.inertial_rates(y[0], y[1], y[2], y[3], p)
-    else:
-        v = qs_speed_mode(y[0], y[1], p, mode)
-        out[0] = v - vs
-        out[1] = depth_rate(v, y[1], p)
-        out[2] = -p[I_KL] * y[0] * vs
-        out[3] = -p[I_KL] * y[0] * v  # F_f x_dot = F_l x_dot by the force balance
+    v = qs_speed_mode(y[0], y[1], p, mode)
+    out[0] = v - vs
+    out[1] = depth_rate(v, y[1], p)
+    out[2] = -p[I_KL] * y[0] * vs
+    out[3] = -p[I_KL] * y[0] * v  # F_f x_dot = F_l x_dot by the force balance
 
 
 @jit
-def jac(tier, mode, t, y, p, out):
-    """Jacobian of the augmented system; quadrature columns are zero."""
+def _rhs_quasistatic(mode, t, y, p, out):
+    quasistatic_rhs(mode, y, p, out)
+
+
+@jit
+def _zero(out):
     n = out.shape[0]
     for i in range(n):
         for j in range(n):
             out[i, j] = 0.0
+
+
+@jit
+def _jac_sprung(mode, t, y, p, out):
+    _zero(out)
+    j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2 = sprung_jacobian_augmented(t, y[0], y[1], y[2], p)
+    out[0, 1] = 1.0
+    out[1, 0], out[1, 1], out[1, 2] = j10, j11, j12
+    out[2, 0], out[2, 1], out[2, 2] = j20, j21, j22
+    out[3, 0], out[3, 2] = w0, w2
+    out[4, 0], out[4, 1], out[4, 2] = d0, d1, d2
+
+
+@jit
+def _jac_rs_quasistatic(mode, t, y, p, out):
+    _zero(out)
+    rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, False, out)
+
+
+@jit
+def _jac_rs_sprung(mode, t, y, p, out):
+    _zero(out)
+    rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, True, out)
+
+
+@jit
+def _jac_rs_inertial(mode, t, y, p, out):
+    _zero(out)
+    rs.inertial_jacobian(y[0], y[1], y[2], y[3], p, out)
+
+
+@jit
+def _jac_quadrature_rows(k, y, p, out):
+    """The W and D rows of the full and reduced tiers (rows ``k``, ``k + 1``)."""
     vs = p[I_VS]
-    if tier == SPRUNG:
-        j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2 = sprung_jacobian_augmented(t, y[0], y[1], y[2], p)
-        out[0, 1] = 1.0
-        out[1, 0], out[1, 1], out[1, 2] = j10, j11, j12
-        out[2, 0], out[2, 1], out[2, 2] = j20, j21, j22
-        out[3, 0], out[3, 2] = w0, w2
-        out[4, 0], out[4, 1], out[4, 2] = d0, d1, d2
-    elif tier == RS_QUASISTATIC or tier == RS_SPRUNG:
-        rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, tier == RS_SPRUNG, out)
+    v = y[1] + vs
+    z = y[2]
+    area = friction_area_k(z, p)
+    out[k, 0] = -p[I_KL] * vs
+    out[k + 1, 1] = (stress_slope(v, p) * v + stress(v, p)) * area
+    out[k + 1, 2] = stress(v, p) * v * friction_area_slope_k(z, p)
+
+
+@jit
+def _jac_full(mode, t, y, p, out):
+    _zero(out)
+    full_jac(t, y, p, out[:4, :4])
+    _jac_quadrature_rows(4, y, p, out)
+
+
+@jit
+def _jac_reduced(mode, t, y, p, out):
+    _zero(out)
+    reduced_jac(t, y, p, out[:3, :3])
+    _jac_quadrature_rows(3, y, p, out)
+
+
+@jit
+def _jac_quasistatic(mode, t, y, p, out):
+    _zero(out)
+    quasistatic_jac(t, y, p, out[:2, :2])
+    out[2, 0] = -p[I_KL] * p[I_VS]
+    # d(F_l v)/dy = v dF_l/dy + F_l dv/dy, with dv/dy = row 0 of the Jacobian
+    v = quasistatic_speed(y[0], y[1], p)
+    fl = -p[I_KL] * y[0]
+    out[3, 0] = -p[I_KL] * v + fl * out[0, 0]
+    out[3, 1] = fl * out[0, 1]
+
+
+@jit
+def rhs(tier, mode, t, y, p, out):
+    """Right-hand side of the augmented system (state + W + D) of ``tier``."""
+    if tier == FULL:
+        _rhs_full(mode, t, y, p, out)
+    elif tier == REDUCED:
+        _rhs_reduced(mode, t, y, p, out)
+    elif tier == SPRUNG:
+        _rhs_sprung(mode, t, y, p, out)
+    elif tier == RS_QUASISTATIC:
+        _rhs_rs_quasistatic(mode, t, y, p, out)
+    elif tier == RS_SPRUNG:
+        _rhs_rs_sprung(mode, t, y, p, out)
     elif tier == RS_INERTIAL:
-        rs.inertial_jacobian(y[0], y[1], y[2], y[3], p, out)
-    elif tier == FULL or tier == REDUCED:
-        if tier == FULL:
-            full_jac(t, y, p, out[:4, :4])
-            k = 4
-        else:
-            reduced_jac(t, y, p, out[:3, :3])
-            k = 3
-        v = y[1] + vs
-        z = y[2]
-        area = friction_area_k(z, p)
-        out[k, 0] = -p[I_KL] * vs
-        out[k + 1, 1] = (stress_slope(v, p) * v + stress(v, p)) * area
-        out[k + 1, 2] = stress(v, p) * v * friction_area_slope_k(z, p)
+        _rhs_rs_inertial(mode, t, y, p, out)
     else:
-        quasistatic_jac(t, y, p, out[:2, :2])
-        out[2, 0] = -p[I_KL] * vs
-        # d(F_l v)/dy = v dF_l/dy + F_l dv/dy, with dv/dy = row 0 of the Jacobian
-        v = quasistatic_speed(y[0], y[1], p)
-        fl = -p[I_KL] * y[0]
-        out[3, 0] = -p[I_KL] * v + fl * out[0, 0]
-        out[3, 1] = fl * out[0, 1]
+        _rhs_quasistatic(mode, t, y, p, out)
+
+
+@jit
+def jac(tier, mode, t, y, p, out):
+    """Jacobian of the augmented system of ``tier``; quadrature columns are zero."""
+    if tier == SPRUNG:
+        _jac_sprung(mode, t, y, p, out)
+    elif tier == RS_QUASISTATIC:
+        _jac_rs_quasistatic(mode, t, y, p, out)
+    elif tier == RS_SPRUNG:
+        _jac_rs_sprung(mode, t, y, p, out)
+    elif tier == RS_INERTIAL:
+        _jac_rs_inertial(mode, t, y, p, out)
+    elif tier == FULL:
+        _jac_full(mode, t, y, p, out)
+    elif tier == REDUCED:
+        _jac_reduced(mode, t, y, p, out)
+    else:
+        _jac_quasistatic(mode, t, y, p, out)
+
+
+# the same, compiled for one tier only where the tier is a constant when the caller compiles
+# (Radau on the reduced tier in the hybrid, or called from Python with literally(tier)):
+# a first ``simulate`` then builds the kernels of the tiers it runs, not of all seven
+_RHS = {
+    FULL: _rhs_full, REDUCED: _rhs_reduced, SPRUNG: _rhs_sprung, RS_QUASISTATIC: _rhs_rs_quasistatic,
+    RS_SPRUNG: _rhs_rs_sprung, RS_INERTIAL: _rhs_rs_inertial, QUASISTATIC: _rhs_quasistatic,
+}  # fmt: skip
+_JAC = {
+    FULL: _jac_full, REDUCED: _jac_reduced, SPRUNG: _jac_sprung, RS_QUASISTATIC: _jac_rs_quasistatic,
+    RS_SPRUNG: _jac_rs_sprung, RS_INERTIAL: _jac_rs_inertial, QUASISTATIC: _jac_quasistatic,
+}  # fmt: skip
+
+
+def rhs_of(tier, mode, t, y, p, out):
+    """:func:`rhs`; in compiled code, of ``tier``'s kernels only when ``tier`` is a constant."""
+    rhs(tier, mode, t, y, p, out)
+
+
+def jac_of(tier, mode, t, y, p, out):
+    """:func:`jac`; in compiled code, of ``tier``'s kernels only when ``tier`` is a constant."""
+    jac(tier, mode, t, y, p, out)
+
+
+def _one_tier(table, generic):
+    def typer(tier, mode, t, y, p, out):
+        f = table.get(tier.literal_value) if isinstance(tier, types.IntegerLiteral) else None
+        if f is None:
+
+            def every_tier(tier, mode, t, y, p, out):
+                generic(tier, mode, t, y, p, out)
+
+            return every_tier
+
+        def one_tier(tier, mode, t, y, p, out):
+            f(mode, t, y, p, out)
+
+        return one_tier
+
+    return typer
+
+
+overload(rhs_of, prefer_literal=True)(_one_tier(_RHS, rhs))
+overload(jac_of, prefer_literal=True)(_one_tier(_JAC, jac))
 
 
 # -- the sprung tier with its quadratures, in scalars: the one source for the array

@@ -28,11 +28,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import literally, njit
 
 from ..physics.parameters import I_VS
 from ..physics.systems import quasistatic_speed
-from .kernels import inertia_time, jac, rhs
+from .kernels import inertia_time, jac_of, rhs_of
 from .tableaus import RADAU_A, RADAU_ALPHA, RADAU_BETA, RADAU_C, RADAU_E, RADAU_MU, RADAU_P, RADAU_T, RADAU_TI
 from .toolbox import (
     MAX_STEPS,
@@ -155,7 +155,10 @@ def radau_integrate(
     status ``SWITCHED`` after the first step that ends with the speed on its
     slow manifold (inertia time below ``tau_switch / 10``).  ``ext`` (2) keeps
     ``(min |x_dot|, max z)`` over the samples written.  Returns a :data:`Result`.
+
+    Compiled for each ``tier`` apart (``literally``): a run builds its own tier's kernels only.
     """
+    literally(tier)
     n = y.size
     nc = n_ctrl
     N = 3 * nc
@@ -186,7 +189,7 @@ def radau_integrate(
     if k_out > k_start and (g0 + k_out - 1) / srate == t0:  # the start was written
         ext[0] = min(ext[0], abs(y[1] + p[I_VS]))
         ext[1] = max(ext[1], y[2])
-    rhs(tier, 2, t, y, p, f0)
+    rhs_of(tier, 2, t, y, p, f0)
     stats[S_RHS] += 1
     if t1 <= t0:
         return Result(OK, h, k_out, t)
@@ -209,7 +212,7 @@ def radau_integrate(
         if t + 1.01 * h >= t1:
             h = t1 - t
             last = True
-        jac(tier, 2, t, y, p, J)
+        jac_of(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
         # the two Newton matrices (physical block only): mu/h I - J and (alpha + i beta)/h I - J
         g = RADAU_MU / h
@@ -252,7 +255,7 @@ def radau_integrate(
             for i in range(3):
                 for r in range(n):
                     u[r] = y[r] + Z[i, r]
-                rhs(tier, 2, t + RADAU_C[i] * h, u, p, fe)
+                rhs_of(tier, 2, t + RADAU_C[i] * h, u, p, fe)
                 for r in range(n):
                     F[i, r] = fe[r]
                     if not math.isfinite(fe[r]):
@@ -339,7 +342,7 @@ def radau_integrate(
                 u[r] = y[r]
             for r in range(nc):
                 u[r] += err[r]
-            rhs(tier, 2, t, u, p, fe)
+            rhs_of(tier, 2, t, u, p, fe)
             stats[S_RHS] += 1
             for r in range(nc):
                 err[r] = fe[r] + ZE[r]
@@ -366,7 +369,7 @@ def radau_integrate(
             if not math.isfinite(ynew[r]):
                 return Result(NOT_FINITE, h, k_out, t)
             y[r] = ynew[r]
-        rhs(tier, 2, tn, y, p, f0)
+        rhs_of(tier, 2, tn, y, p, f0)
         stats[S_RHS] += 1
         t = tn
         have_q = True

@@ -259,7 +259,7 @@ class Run:
             if self.tier == kernels.QUASISTATIC:
                 r = dopri.dopri_integrate(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
-                    self.h, hmax, self.max_steps, self.stats, self.carry,
+                    self.h, hmax, self.max_steps, self.stats, self.carry, 0.0,
                 )  # fmt: skip
             elif self.hybrid:
                 r = hybrid.reduced_hybrid(
