@@ -222,7 +222,8 @@ class Server:
         self._sent = 0  # bytes replied to the request being handled
         self._slice = [0.0, 0]  # the throttle's slice: its start (monotonic s), requests read in it
         self._resume = 0.0  # until then (monotonic s) the throttle reads no request
-        self._offences: OrderedDict = OrderedDict()  # connections that sent a message of many frames
+        self._dropped = 0  # connections closed for messages of many frames since the last log line
+        self._dropped_logged = -1e9
         self.running = True
         self._keys_stamp = self._folder_stamp(o.client_keys)
         self._state = self.device.state
@@ -422,20 +423,21 @@ class Server:
 
     def _answer(self, ident, frames, p: Peer, now):
         if len(frames) != 2:
-            # not a client of this protocol (a request is one frame, which ZeroMQ cannot bound in
-            # number): answered once; a second such message on the same connection closes it, as
-            # a frame over the size limit does, so that a flood of them pays a new connection
-            # every second message instead of streaming megabytes past the budgets
-            conn = _connection_of(frames[-1])
-            if conn is not None and conn in self._offences:
-                del self._offences[conn]
-                _drop_connection(conn)
-                return
-            if conn is not None:
-                self._offences[conn] = now
-                while len(self._offences) > PEERS:
-                    self._offences.popitem(last=False)
+            # not a client of this protocol (a request is one frame, and ZeroMQ cannot bound the
+            # number of frames): its connection is closed, as a frame over the size limit closes
+            # it, so that a flood of them pays a new connection for every message instead of
+            # streaming megabytes past the budgets; the error reply is sent first, but the
+            # closing usually overtakes it: the server's log says why
             self._reply(ident, P.encode_reply(None, error=P.ProtocolError("a request is one frame")))
+            conn = _connection_of(frames[-1])
+            if conn is not None and _drop_connection(conn):
+                self._dropped += 1
+                if now - self._dropped_logged > 10.0:
+                    self._log(
+                        f"lfa-sim: closed a connection from {conn[1][0]}: a message of {len(frames) - 1} "
+                        f"frames (a request is one frame; {self._dropped} such since the last note)"
+                    )
+                    self._dropped, self._dropped_logged = 0, now
             return
         frame = frames[1].bytes
         try:

@@ -502,7 +502,7 @@ def test_the_bytes_an_observer_fetches_count_against_its_budget(server_factory):
     assert busy > 0
 
 
-def test_a_second_message_of_many_frames_drops_the_connection(server_factory):
+def test_a_message_of_many_frames_closes_its_connection_and_says_why(server_factory):
     srv = server_factory().wait_ready()
     s = zmq.Context.instance().socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 0)
@@ -512,19 +512,18 @@ def test_a_second_message_of_many_frames_drops_the_connection(server_factory):
         assert events.poll(10000)
         assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
         s.send_multipart([b"\x01" * 1000] * 20)
-        assert s.poll(10000)
-        assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"  # the first is answered
-        assert not events.poll(500)  # and the connection kept
-        s.send_multipart([b"\x01" * 1000] * 20)
-        assert events.poll(10000)  # the second ends it
+        assert events.poll(10000)  # the server ends the connection
         assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_DISCONNECTED
         assert events.poll(10000)  # the socket connects again, and a request is answered as ever
         assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
+        while s.poll(200):  # the error reply, where it got out before the connection closed
+            assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"
         assert ask(s, "ping", 7)["ok"]
     finally:
         s.disable_monitor()
         events.close(linger=0)
         s.close(linger=0)
+    assert "a message of 20 frames (a request is one frame" in srv.log()  # the server's log says why
 
 
 # -- low ------------------------------------------------------------------------------------------

@@ -215,9 +215,18 @@ def test_oversized_and_multipart_frames_are_refused(server_factory):
     s.setsockopt(zmq.LINGER, 0)
     s.connect(srv.endpoint)
     try:
-        s.send_multipart([b"a", b"b"])
-        assert s.poll(5000)
-        assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"
+        s.send_multipart([b"a", b"b"])  # more than one frame: the server drops the connection
+        # and the socket, connected again, is answered as ever (its request is sent again until
+        # a reply comes: one sent before the socket notices the closing can be lost with it)
+        deadline = time.monotonic() + 30
+        while True:
+            s.send(P.encode_request(P.Request(id=1, op="ping")))
+            if s.poll(1000):
+                reply = P.decode_reply(s.recv())
+                if reply["id"] == 1:
+                    break
+            assert time.monotonic() < deadline, "no reply after the connection was closed"
+        assert reply["ok"]
         s.send(b"\x00" * (P.MAX_MESSAGE + 10_000))  # over MAXMSGSIZE: the server drops the peer
         with LFA(srv.endpoint, timeout=5) as lfa:
             assert lfa.identify()["simulated"]  # and keeps serving everyone else
