@@ -12,10 +12,12 @@ budget of handling time (:data:`PEER_RATE`, with a burst of :data:`PEER_BURST`),
 and all observers together one more (:data:`OBSERVERS_RATE`); the bytes a request
 brings and its reply takes count as time too (:data:`BYTE_COST`); a peer over it
 gets a short ``IsBusy`` reply without its request being unpacked.  The
-controller (the peer that uses the lease) has no such limit.  Request frames are
-refused before unpacking when longer than ``MAX_MESSAGE``, and a peer's queue is
-bounded (``RCVHWM``); fetched data not yet taken off the socket by a peer is
-bounded per peer and in all (:data:`FETCH_PEER`, :data:`FETCH_ALL`).
+controller (the peer that uses the lease) has no such limit.  While the observers
+together are over their budget, at most :data:`THROTTLE_READS` requests are read per
+:data:`THROTTLE_SLICE`.  Request frames are refused before unpacking when longer than
+``MAX_MESSAGE`` (ZeroMQ drops the peer); a message of more than one frame closes its
+connection; a peer's queue is bounded (``RCVHWM``); fetched data not yet taken off the
+socket by a peer is bounded per peer and in all (:data:`FETCH_PEER`, :data:`FETCH_ALL`).
 
 Security: loopback binds need nothing.  Any other address needs CurveZMQ:
 the server's key pair and a folder of the public keys of the clients it
