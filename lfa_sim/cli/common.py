@@ -116,7 +116,13 @@ def add_json(p: argparse.ArgumentParser) -> None:
 #: what each command compiles on its first run, and about how long that takes (s, the CI machine)
 COMPILES = {
     "tick loop": (("engine/ticks.py", "ticks"),),
-    "integrators": (("numerics/radau.py", "radau_integrate"), ("numerics/dopri.py", "dopri_integrate")),
+    # (numba's index per function: a tier compiled later, its Radau among the others in one
+    # index, is reported after its run, not announced before it)
+    "integrators": (
+        ("numerics/radau.py", "radau_integrate"),
+        ("numerics/dopri.py", "dopri_integrate"),
+        ("numerics/hybrid.py", "reduced_hybrid"),
+    ),
 }
 COMPILE_TIME = {"tick loop": "5-20 s", "integrators": "10-40 s"}
 
