@@ -168,30 +168,9 @@ def _contact_step_typed(
         return generic
 
     def sprung(
-        wc,
-        tier,
-        y,
-        t,
-        dt,
-        t_sub,
-        y_sub,
-        k,
-        rtol,
-        atol,
-        h,
-        stats,
-        f0,
-        f1,
-        k1,
-        k2,
-        u,
-        ynew,
-        ft,
-        J,
-        M,
-        piv,
-        jstate,
-    ):
+        wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+        f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+    ):  # fmt: skip
         status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
         return status, h, ko
 

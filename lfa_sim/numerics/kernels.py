@@ -185,33 +185,34 @@ def extremes(y_out, iz, vs, has_speed):
     return vmin, zmax
 
 
-# -- the right-hand side and the Jacobian of each tier, augmented (state + W + D) -------------
-@jit
+# -- the right-hand side and the Jacobian of each tier, augmented (state + W + D): inlined into
+# rhs and jac (as their branches were) and into the one-tier rhs_of and jac_of -----------------
+@jit_inline
 def _rhs_full(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4], out[5] = full_rates(y[0], y[1], y[2], y[3], p)
 
 
-@jit
+@jit_inline
 def _rhs_reduced(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4] = reduced_rates(y[0], y[1], y[2], p)
 
 
-@jit
+@jit_inline
 def _rhs_sprung(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4] = sprung_f(t, y[0], y[1], y[2], p)
 
 
-@jit
+@jit_inline
 def _rhs_rs_quasistatic(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(t, y[0], y[1], y[2], p, False)
 
 
-@jit
+@jit_inline
 def _rhs_rs_sprung(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4] = rs.quasistatic_rates(t, y[0], y[1], y[2], p, True)
 
 
-@jit
+@jit_inline
 def _rhs_rs_inertial(mode, t, y, p, out):
     out[0], out[1], out[2], out[3], out[4], out[5] = rs.inertial_rates(y[0], y[1], y[2], y[3], p)
 
@@ -228,12 +229,12 @@ def quasistatic_rhs(mode, y, p, out):
     out[3] = -p[I_KL] * y[0] * v  # F_f x_dot = F_l x_dot by the force balance
 
 
-@jit
+@jit_inline
 def _rhs_quasistatic(mode, t, y, p, out):
     quasistatic_rhs(mode, y, p, out)
 
 
-@jit
+@jit_inline
 def _zero(out):
     n = out.shape[0]
     for i in range(n):
@@ -241,7 +242,7 @@ def _zero(out):
             out[i, j] = 0.0
 
 
-@jit
+@jit_inline
 def _jac_sprung(mode, t, y, p, out):
     _zero(out)
     j10, j11, j12, j20, j21, j22, w0, w2, d0, d1, d2 = sprung_jacobian_augmented(t, y[0], y[1], y[2], p)
@@ -252,25 +253,25 @@ def _jac_sprung(mode, t, y, p, out):
     out[4, 0], out[4, 1], out[4, 2] = d0, d1, d2
 
 
-@jit
+@jit_inline
 def _jac_rs_quasistatic(mode, t, y, p, out):
     _zero(out)
     rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, False, out)
 
 
-@jit
+@jit_inline
 def _jac_rs_sprung(mode, t, y, p, out):
     _zero(out)
     rs.quasistatic_jacobian(t, y[0], y[1], y[2], p, True, out)
 
 
-@jit
+@jit_inline
 def _jac_rs_inertial(mode, t, y, p, out):
     _zero(out)
     rs.inertial_jacobian(y[0], y[1], y[2], y[3], p, out)
 
 
-@jit
+@jit_inline
 def _jac_quadrature_rows(k, y, p, out):
     """The W and D rows of the full and reduced tiers (rows ``k``, ``k + 1``)."""
     vs = p[I_VS]
@@ -282,21 +283,21 @@ def _jac_quadrature_rows(k, y, p, out):
     out[k + 1, 2] = stress(v, p) * v * friction_area_slope_k(z, p)
 
 
-@jit
+@jit_inline
 def _jac_full(mode, t, y, p, out):
     _zero(out)
     full_jac(t, y, p, out[:4, :4])
     _jac_quadrature_rows(4, y, p, out)
 
 
-@jit
+@jit_inline
 def _jac_reduced(mode, t, y, p, out):
     _zero(out)
     reduced_jac(t, y, p, out[:3, :3])
     _jac_quadrature_rows(3, y, p, out)
 
 
-@jit
+@jit_inline
 def _jac_quasistatic(mode, t, y, p, out):
     _zero(out)
     quasistatic_jac(t, y, p, out[:2, :2])
