@@ -65,12 +65,16 @@ def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) ->
     of the scene through the tick loop (noise, loop, DAQ at its rate), and scipy's LSODA (rtol
     1e-6, a numpy right-hand side, as the work-precision bench's baseline) on the bare Eq. (26)
     of the same contact and operating point over the same time, from steady sliding perturbed by
-    1%.  Medians of ``repeats``; the ratio holds across hosts where absolute speeds do not."""
+    1%.  Medians of ``repeats``; the ratio holds across hosts where absolute speeds do not.
+    None for a rate-and-state scene (no Eq. (26) to solve)."""
     from .. import scenes
+    from ..physics import rate_state
     from ..trajectory import initial_state, state_scales
     from .workprecision import scipy_time, user_rhs_factory
 
     sc = scenes.load(scene_name)
+    if rate_state.is_rate_state(sc.contact.law):
+        return None  # Eq. (26) is the ploughing contact's: nothing to compare with
     inst = []
     ticks = 0
     for _ in range(repeats):

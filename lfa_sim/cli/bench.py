@@ -25,9 +25,13 @@ def cmd_bench_realtime(args) -> int:
         f"  contact steps per sample: {res['steps_per_sample']:.2f}; compile {res['compile_seconds']:.1f} s; "
         f"stage travel {res['stage_travel_m'] * 1e3:.0f} mm"
         + (" (slid throughout)" if res["slid_throughout"] else " (NOT enough to slide throughout)"),
-        f"  {lsoda['seconds']:g} s of the whole instrument: {lsoda['instrument_s']:.3f} s "
-        f"({lsoda['ns_per_tick']:.0f} ns per tick); scipy LSODA (rtol 1e-6, numpy rhs) on the bare Eq. (26): "
-        f"{lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster",
+        (
+            f"  {lsoda['seconds']:g} s of the whole instrument: {lsoda['instrument_s']:.3f} s "
+            f"({lsoda['ns_per_tick']:.0f} ns per tick); scipy LSODA (rtol 1e-6, numpy rhs) on the bare "
+            f"Eq. (26): {lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster"
+            if lsoda
+            else "  (no comparison with LSODA: it solves Eq. (26); this scene's contact is rate-and-state)"
+        ),
     ]
     emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
