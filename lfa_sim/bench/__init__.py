@@ -15,11 +15,11 @@ from .coldstart import cold_start
 from .idle import idle
 from .interface import interface
 from .rate_state import velocity_step_bench
-from .realtime import against_lsoda, realtime
+from .realtime import against_lsoda, breakdown, realtime
 from .sweep import sweep_bench
 from .workprecision import plot, run
 
 __all__ = [
-    "run", "plot", "realtime", "against_lsoda", "interface", "abuse", "idle", "sweep_bench",
+    "run", "plot", "realtime", "against_lsoda", "breakdown", "interface", "abuse", "idle", "sweep_bench",
     "velocity_step_bench", "cold_start",
 ]  # fmt: skip

@@ -106,4 +106,102 @@ def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) ->
     }
 
 
-__all__ = ["realtime", "against_lsoda"]
+def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
+    """Where a tick's time goes, and the contact's steps per sample by phase.
+
+    Runs ``start`` s of the scene, then records ``seconds`` s tick by tick (the contact's inputs
+    and state before each period, and its steps and rejections over it), then times, medians
+    of ``repeats``: the same periods through the whole tick loop, through the contact stepper
+    alone (replayed from the record), and the heads' noise for them.  A period is "stick" when
+    the tip slides slower than the stage drives (the spring loads), "slip" otherwise.
+    """
+    from .. import scenes, schema
+    from ..engine.layout import E_H, MD_IDEAL, N_CH, ST_RTOL
+    from ..engine.ticks import advance, replay_contact
+    from ..instrument.daq import DQ_DT
+    from ..numerics.kernels import REDUCED, RS_QUASISTATIC, RS_SPRUNG
+    from ..numerics.toolbox import S_REJECTED, S_STEPS
+    from ..physics import rate_state
+    from ..physics.parameters import I_TA, I_U0, I_UDOT, I_VS
+
+    sc = scenes.load(scene_name)
+    need = 1.2 * (start + seconds) * sc.drive_speed + 1e-3
+    travel = min(need, schema.VALUES["stage.travel"].quantity.high)
+    sc = scenes.with_overrides(sc, [f"stage.travel={travel!r}"])
+    eng = sc.engine()
+    eng.warm_up()
+    rate = eng.sample_rate
+    eng.advance(int(round(start * rate)))
+    s, c, w = eng._s, eng._c, eng._w
+    n = int(round(seconds * rate))
+    rec = np.empty((n, 4))
+    rec_y = np.empty((n, s.y.size))
+    rec_h = np.empty(n)
+    steps = np.empty(n)
+    rejected = np.empty(n)
+    slow = np.empty(n, bool)
+    one = np.empty((1, N_CH))
+    zero = np.zeros(1)
+    contact = True
+    for i in range(n):
+        rec_y[i] = s.y
+        rec_h[i] = s.es[E_H]
+        st0, rj0 = w.stats[S_STEPS], w.stats[S_REJECTED]
+        advance(1, s, c, w, zero, zero, one)
+        contact = contact and eng.in_contact
+        rec[i] = c.k[I_U0], c.k[I_UDOT], c.k[I_TA], c.k[I_VS]
+        steps[i] = w.stats[S_STEPS] - st0
+        rejected[i] = w.stats[S_REJECTED] - rj0
+        slow[i] = s.y[1] + c.k[I_VS] < c.k[I_VS]  # the tip's sliding speed below the drive's
+    rsf = rate_state.is_rate_state(sc.contact.law)
+    tier = (RS_QUASISTATIC if s.md[MD_IDEAL] == 1 else RS_SPRUNG) if rsf else REDUCED
+    loop_s, contact_s, noise_s = [], [], []
+    for _ in range(repeats):
+        e2 = sc.engine()
+        e2.advance(int(round(start * rate)))
+        nl = e2._noise_l.block(n)
+        nn = e2._noise_n.block(n)
+        out = np.empty((n, N_CH))
+        t = time.perf_counter()
+        advance(n, e2._s, e2._c, e2._w, nl, nn, out)
+        loop_s.append(time.perf_counter() - t)
+        e3 = sc.engine()
+        t = time.perf_counter()
+        e3._noise_l.block(n)
+        e3._noise_n.block(n)
+        noise_s.append(time.perf_counter() - t)
+        w3 = e3._w
+        k = c.k.copy()
+        y = s.y.copy()
+        t = time.perf_counter()
+        replay_contact(
+            rec, rec_y, rec_h, k, c.st[ST_RTOL], c.atol, c.dq[DQ_DT], tier, y, w3.stats, w3.wc, w3.t_sub,
+            w3.y_sub, w3.f0, w3.f1, w3.k1, w3.k2, w3.u, w3.ynew, w3.ft, w3.J, w3.M, w3.piv, w3.jstate,
+        )  # fmt: skip
+        contact_s.append(time.perf_counter() - t)
+    ns = 1e9 / n
+
+    def per(mask):
+        m = int(mask.sum())
+        return {
+            "fraction": m / n,
+            "steps_per_sample": float(steps[mask].sum() / m) if m else float("nan"),
+            "rejected_per_sample": float(rejected[mask].sum() / m) if m else float("nan"),
+        }
+
+    loop_ns = float(np.median(loop_s)) * ns
+    contact_ns = float(np.median(contact_s)) * ns
+    return {
+        "seconds": seconds,
+        "in_contact_throughout": bool(contact),
+        "tick_loop_ns_per_tick": loop_ns,
+        "contact_ns_per_tick": contact_ns,
+        "rest_of_loop_ns_per_tick": loop_ns - contact_ns,
+        "noise_ns_per_tick": float(np.median(noise_s)) * ns,
+        "stick": None if rsf else per(slow),
+        "slip": None if rsf else per(~slow),
+        "all": per(np.ones(n, bool)),
+    }
+
+
+__all__ = ["realtime", "against_lsoda", "breakdown"]

@@ -16,6 +16,7 @@ def cmd_bench_realtime(args) -> int:
     log = log_for(args)
     res = bench.realtime(args.scene, duration, min(60.0, duration), progress=log)
     res["against_lsoda"] = lsoda = bench.against_lsoda(args.scene, progress=log)
+    res["breakdown"] = bd = bench.breakdown(args.scene)
     lines = [
         f"scene {res['scene']}: {res['simulated_seconds']:.0f} s simulated (noise and the finite loop on)",
         f"  real-time factor: median {res['realtime_factor_median']:.0f}x "
@@ -32,7 +33,20 @@ def cmd_bench_realtime(args) -> int:
             if lsoda
             else "  (no comparison with LSODA: it solves Eq. (26); this scene's contact is rate-and-state)"
         ),
+        f"  where a tick's time goes ({bd['seconds']:g} s of sliding, tick by tick): the tick loop "
+        f"{bd['tick_loop_ns_per_tick']:.0f} ns, of which the contact stepper "
+        f"{bd['contact_ns_per_tick']:.0f} ns "
+        f"and the loop, piezo, stage, heads, filters and ADC {bd['rest_of_loop_ns_per_tick']:.0f} ns; "
+        f"the heads' noise, drawn per block, {bd['noise_ns_per_tick']:.0f} ns",
     ]
+    for phase in ("stick", "slip"):
+        ph = bd[phase]
+        if ph is not None and ph["fraction"] > 0:
+            lines.append(
+                f"  {phase} ({'tip slower' if phase == 'stick' else 'tip faster'} than the drive, "
+                f"{100 * ph['fraction']:.0f}% of the time): {ph['steps_per_sample']:.2f} contact steps "
+                f"and {ph['rejected_per_sample']:.2f} rejected per sample"
+            )
     emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
     return 0
 

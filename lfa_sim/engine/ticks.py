@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
-import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
@@ -130,8 +129,9 @@ from .layout import (
 State = namedtuple("State", "y es md pz ctl stg filt")
 #: what a run is set up with: the kernel vector, each component's packed settings, the engine's
 Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
-#: scratch arrays and counters: the stepper's caches and the analog points of one period
-Work = namedtuple("Work", "stats wc t_sub y_sub f0 f1 k1 k2 u ynew ft J M piv jstate")
+#: scratch arrays and counters: the stepper's caches, the contact's analog points of one period
+#: (``t_sub``, ``y_sub``) and the heads' (``sub``: deflections dx, dz and the extension, by row)
+Work = namedtuple("Work", "stats wc t_sub y_sub sub f0 f1 k1 k2 u ynew ft J M piv jstate")
 
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
@@ -149,7 +149,7 @@ def _contact_step(
     raise NotImplementedError("compiled only: called from the tick loop")
 
 
-@overload(_contact_step, jit_options={"nogil": True, "error_model": "numpy"})
+@overload(_contact_step, inline="always")
 def _contact_step_typed(
     wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
 ):
@@ -159,11 +159,10 @@ def _contact_step_typed(
             wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
             f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
         ):  # fmt: skip
-            status, h, ko, _ = ros2.ros2_integrate(
-                tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, h, dt, 1000000,
-                stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+            return _generic_period(
+                tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+                f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
             )  # fmt: skip
-            return status, h, ko
 
         return generic
 
@@ -171,10 +170,31 @@ def _contact_step_typed(
         wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
         f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
     ):  # fmt: skip
-        status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
-        return status, h, ko
+        return _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, wc)
 
     return sprung
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _generic_period(
+    tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
+):
+    """The generic ROS2 on ``tier`` over one period: ``(status, h, points done)``; compiled
+    apart and without reference counts, as :func:`_sprung_period`."""
+    status, h, ko, _ = ros2.ros2_integrate(
+        tier, y, t, t + dt, t_sub, 0, y_sub, k, rtol, atol, 3, h, dt, 1000000,
+        stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+    )  # fmt: skip
+    return status, h, ko
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, wc):
+    """The sprung tier's ROS2 over one period: ``(status, h, points done)``.  Compiled apart
+    from the tick loop (inlined, it doubles the loop's first compile) and without reference
+    counts (a count per array argument and call costs more than the step's arithmetic)."""
+    status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
+    return status, h, ko
 
 
 def _fresh_jacobian(wc, jstate):
@@ -197,12 +217,12 @@ def _fresh_jacobian_typed(wc, jstate):
     return sprung
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def ticks(
     n,
     y, es, md, pz, ctl, stg, filt,  # State
     k, hv, kn, dq, pv, cp, sp, st, atol,  # Settings
-    stats, wc, t_sub, y_sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,  # Work
+    stats, wc, t_sub, y_sub, sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,  # Work
     noise_l, noise_n, out,
 ):  # fmt: skip
     """Advance ``n`` sample periods; fill ``out[i, :]`` for samples 1..n of the block.
@@ -212,6 +232,11 @@ def ticks(
     them), then ``noise_l`` and ``noise_n``, the heads' noise (m) for each sample, and ``out``.
     Returns the number of samples done (``n`` unless the contact integration failed: then
     ``md[MD_STATUS]`` says why).
+
+    Compiled without numba's reference counts (``_nrt=False``): the loop allocates nothing,
+    and every array it hands to a kernel was counted in and out again, an atomic operation
+    each, about 23 per tick, which cost more than the heads and the loop together (fig6: 440
+    against 300 ns per tick).
     """
     dt = dq[DQ_DT]
     q = int(dq[DQ_OVERSAMPLING])
@@ -230,10 +255,10 @@ def ticks(
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
     pmon = st[ST_MONITOR]
-    # the analog points of one period: fresh arrays, which the compiler knows alias nothing
-    sub_dx = np.empty(q)
-    sub_dz = np.empty(q)
-    sub_e = np.empty(q)
+    # the analog points of one period
+    sub_dx = sub[0]
+    sub_dz = sub[1]
+    sub_e = sub[2]
     if ideal:
         k[I_FN] = setpoint  # the reduced tier holds the loop's setpoint
     # the true heads make the signals, the nominal ones read them
@@ -459,6 +484,31 @@ def ticks(
         md[MD_PHASE] = phase
         md[MD_SAMPLES] += 1
     return n
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def replay_contact(
+    rec, rec_y, rec_h, k, rtol, atol, dt, tier, y, stats,
+    wc, t_sub, y_sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+):  # fmt: skip
+    """The tick loop's contact stepper alone over recorded periods (``bench realtime``'s
+    breakdown): period ``i`` from state ``rec_y[i]`` and step ``rec_h[i]``, with the inputs
+    ``rec[i] = (u0, u_dot, t, v_s)`` as the loop set them."""
+    q = t_sub.size
+    for i in range(rec.shape[0]):
+        k[I_U0] = rec[i, 0]
+        k[I_UDOT] = rec[i, 1]
+        k[I_TA] = rec[i, 2]
+        k[I_VS] = rec[i, 3]
+        t = rec[i, 2]
+        for j in range(y.size):
+            y[j] = rec_y[i, j]
+        for j in range(q):
+            t_sub[j] = t + (j + 1) * dt / q
+        _contact_step(
+            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, rec_h[i], stats,
+            f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+        )  # fmt: skip
 
 
 def advance(n, s: State, c: Settings, w: Work, noise_l, noise_n, out) -> int:

@@ -139,29 +139,44 @@ PINK_SUM = 1
 
 
 @kernel
-def _pink_block(out, rows, state, normals, sigma):
-    """Voss-McCartney 1/f noise added into ``out``: row ``r`` is redrawn every ``2^(r+1)``
-    samples (the trailing zeros of the sample count), and the sum of the rows is ~1/f.
+def _noise_block(out, draws, white, rows, state, sigma, drift_step, drift_level):
+    """One pass over a block: ``out[i] = white d0[i] + pink + drift`` from the standard normals
+    ``draws`` (float32, one row each for the white noise, the 1/f rows' redraws if ``sigma`` >
+    0, the drift's steps if ``drift_step`` > 0, in that order).  Returns the drift's level.
 
-    ``state[PINK_COUNT]``: the samples so far, ``state[PINK_SUM]``: the running sum;
-    ``normals``: one standard normal per sample.
+    1/f: Voss-McCartney, row ``r`` is redrawn every ``2^(r+1)`` samples (the trailing zeros of
+    the sample count), and the sum of the rows is ~1/f; ``state[PINK_COUNT]``: the samples so
+    far, ``state[PINK_SUM]``: the running sum.  Drift: a random walk of ``drift_step`` (m)
+    per sample from ``drift_level``.
     """
     n_rows = rows.size
+    pink = sigma > 0.0
+    drift = drift_step > 0.0
+    kp = 1
+    kd = 2 if pink else 1
     count = int(state[PINK_COUNT])
     total = state[PINK_SUM]
+    walk = 0.0
     for i in range(out.size):
-        count += 1
-        k = count
-        r = 0
-        while (k & 1) == 0 and r < n_rows - 1:
-            k >>= 1
-            r += 1
-        new = sigma * normals[i]
-        total += new - rows[r]
-        rows[r] = new
-        out[i] += total
+        v = white * np.float64(draws[0, i])
+        if pink:
+            count += 1
+            k = count
+            r = 0
+            while (k & 1) == 0 and r < n_rows - 1:
+                k >>= 1
+                r += 1
+            new = sigma * np.float64(draws[kp, i])
+            total += new - rows[r]
+            rows[r] = new
+            v += total
+        if drift:
+            walk += drift_step * np.float64(draws[kd, i])
+            v += drift_level + walk
+        out[i] = v
     state[PINK_COUNT] = count
     state[PINK_SUM] = total
+    return drift_level + walk
 
 
 class HeadNoise:
@@ -183,14 +198,12 @@ class HeadNoise:
 
     def block(self, n: int) -> np.ndarray:
         """The next ``n`` samples of noise (m)."""
-        # single-precision draws: half the cost, and 1e-7 relative is far below any use
-        out = self.white * self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
-        if self.sigma > 0.0:
-            normals = self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
-            _pink_block(out, self.rows, self.state, normals, self.sigma)
-        if self.drift_step > 0.0:
-            steps = self.rng.standard_normal(n, dtype=np.float32).astype(np.float64)
-            walk = self.drift_level + np.cumsum(self.drift_step * steps)
-            self.drift_level = float(walk[-1])
-            out += walk
+        # single-precision draws: half the cost, and 1e-7 relative is far below any use; all
+        # of a block's in one call, in the order the components take them, and one pass
+        kinds = 1 + (self.sigma > 0.0) + (self.drift_step > 0.0)
+        draws = self.rng.standard_normal((kinds, n), dtype=np.float32)
+        out = np.empty(n)
+        self.drift_level = _noise_block(
+            out, draws, self.white, self.rows, self.state, self.sigma, self.drift_step, self.drift_level
+        )
         return out
