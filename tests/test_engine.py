@@ -165,3 +165,20 @@ def test_memory_stays_flat_over_long_runs():
             held.append(tracemalloc.get_traced_memory()[0])
     tracemalloc.stop()
     assert max(held) - min(held) < 1e6
+
+
+def test_the_tick_breakdown_accounts_for_every_period():
+    """``bench realtime``'s breakdown: the stick and slip periods make up the run, their steps
+    per sample average to the whole's, every period takes at least one step (the stepper's
+    largest step is the sample period), and slip, where the tip accelerates, takes more."""
+    from lfa_sim.bench.realtime import breakdown
+
+    bd = breakdown("fig6", seconds=1.0, start=6.0, repeats=1)
+    stick, slip, whole = bd["stick"], bd["slip"], bd["all"]
+    assert stick["fraction"] + slip["fraction"] == pytest.approx(1.0)
+    assert 0.0 < slip["fraction"] < 1.0  # the window holds a slip
+    mean = stick["fraction"] * stick["steps_per_sample"] + slip["fraction"] * slip["steps_per_sample"]
+    assert mean == pytest.approx(whole["steps_per_sample"])
+    assert stick["steps_per_sample"] >= 1.0 and slip["steps_per_sample"] > stick["steps_per_sample"]
+    assert bd["in_contact_throughout"]
+    assert 0.0 < bd["contact_ns_per_tick"] and bd["noise_ns_per_tick"] > 0.0
