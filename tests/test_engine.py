@@ -182,3 +182,28 @@ def test_the_tick_breakdown_accounts_for_every_period():
     assert stick["steps_per_sample"] >= 1.0 and slip["steps_per_sample"] > stick["steps_per_sample"]
     assert bd["in_contact_throughout"]
     assert 0.0 < bd["contact_ns_per_tick"] and bd["noise_ns_per_tick"] > 0.0
+
+
+def test_the_sprung_stepper_reuses_its_last_right_hand_side_only_where_it_holds():
+    """A period that starts where the last ended, on its state and its promised piezo
+    position, starts from the last right-hand side: the run is the one with a fresh first
+    evaluation every period (to round-off), on one evaluation fewer per period in contact."""
+    from lfa_sim.engine.layout import FLAG_NO_CONTACT
+    from lfa_sim.numerics.sprung_ros2 import WC_FT
+    from lfa_sim.numerics.toolbox import S_RHS
+
+    sc = scenes.with_overrides(scenes.load("fig6"), ["stage.travel=0.001"])
+    n = 6000  # through the landing and into the first loading
+    reuse, fresh = sc.engine(), sc.engine()
+    a, b = [], []
+    for _ in range(n):
+        a.append(reuse.advance(1))
+        fresh._w.wc[WC_FT] = np.nan  # forget the last right-hand side
+        b.append(fresh.advance(1))
+    a, b = concatenate(a), concatenate(b)
+    for name in ("true_lateral_force", "true_normal_force", "true_depth", "piezo_extension"):
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-9, atol=1e-9 * np.max(np.abs(b[name])))
+    in_contact = int(np.sum((b["flags"].astype(int) & FLAG_NO_CONTACT) == 0))
+    assert in_contact > n // 2
+    saved = fresh._w.stats[S_RHS] - reuse._w.stats[S_RHS]
+    assert saved >= 0.9 * in_contact

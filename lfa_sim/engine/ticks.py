@@ -62,7 +62,7 @@ from ..instrument.stage import (
 )
 from ..numerics import ros2
 from ..numerics.kernels import REDUCED, RS_QUASISTATIC, RS_SPRUNG
-from ..numerics.sprung_ros2 import WC_AGE, sprung_ros2
+from ..numerics.sprung_ros2 import WC_AGE, WC_U_END, sprung_ros2
 from ..numerics.toolbox import OK, STEP_TOO_SMALL
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, I_TA, I_U0, I_UDOT, I_VS
 from .layout import (
@@ -195,6 +195,28 @@ def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, wc):
     counts (a count per array argument and call costs more than the step's arithmetic)."""
     status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
     return status, h, ko
+
+
+def _promise_end(wc, u_end):
+    """Tell the sprung stepper the piezo position (relative to the surface) the next period
+    starts from, ``u_end``: if the next period does start there, on the state this one ends
+    on, the stepper reuses its last right-hand side as its first.  Nothing for the generic."""
+    raise NotImplementedError("compiled only: called from the tick loop")
+
+
+@overload(_promise_end, inline="always")
+def _promise_end_typed(wc, u_end):
+    if isinstance(wc, types.NoneType):
+
+        def generic(wc, u_end):
+            pass
+
+        return generic
+
+    def sprung(wc, u_end):
+        wc[WC_U_END] = u_end
+
+    return sprung
 
 
 def _fresh_jacobian(wc, jstate):
@@ -346,6 +368,7 @@ def ticks(
             k[I_U0] = 0.0
             k[I_UDOT] = u1 / dt
         if contact and not rigid:
+            _promise_end(wc, u1)
             status, h, ko = _contact_step(
                 wc, generic_tier, y, t, dt, t_sub, y_sub, k, rtol, atol, es[E_H], stats,
                 f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
@@ -492,23 +515,29 @@ def replay_contact(
     wc, t_sub, y_sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
 ):  # fmt: skip
     """The tick loop's contact stepper alone over recorded periods (``bench realtime``'s
-    breakdown): period ``i`` from state ``rec_y[i]`` and step ``rec_h[i]``, with the inputs
-    ``rec[i] = (u0, u_dot, t, v_s)`` as the loop set them."""
+    breakdown): from state ``rec_y[0]`` and step ``rec_h[0]``, period ``i`` with the inputs
+    ``rec[i] = (u0, u_dot, t, v_s)`` as the loop set them, each from where the last ended."""
     q = t_sub.size
-    for i in range(rec.shape[0]):
+    n = rec.shape[0]
+    for j in range(y.size):
+        y[j] = rec_y[0, j]
+    h = rec_h[0]
+    for i in range(n):
         k[I_U0] = rec[i, 0]
         k[I_UDOT] = rec[i, 1]
         k[I_TA] = rec[i, 2]
         k[I_VS] = rec[i, 3]
         t = rec[i, 2]
-        for j in range(y.size):
-            y[j] = rec_y[i, j]
         for j in range(q):
             t_sub[j] = t + (j + 1) * dt / q
-        _contact_step(
-            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, rec_h[i], stats,
+        _promise_end(wc, rec[i + 1, 0] if i + 1 < n else math.nan)
+        status, h, ko = _contact_step(
+            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
             f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
         )  # fmt: skip
+        if status != OK:
+            return i
+    return n
 
 
 def advance(n, s: State, c: Settings, w: Work, noise_l, noise_n, out) -> int:

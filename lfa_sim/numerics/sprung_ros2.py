@@ -16,6 +16,7 @@ import math
 
 from numba import njit
 
+from ..physics.parameters import I_TA, I_U0, I_UDOT, I_VS
 from ..physics.systems import sprung_forces
 from .kernels import sprung_f, sprung_ft, sprung_jacobian_augmented
 from .ros2 import JAC_REUSE
@@ -37,13 +38,24 @@ jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 jit = njit(cache=True, nogil=True, error_model="numpy")
 
 # slots of the cache ``wc``: J (7 nonzeros of the physical block, 5 of the quadrature rows),
-# W^-1 (9), then the Jacobian's age and the h of W^-1, as ros2's jstate
+# W^-1 (9), then the Jacobian's age and the h of W^-1, as ros2's jstate; then the right-hand
+# side the last call ended on (its time, the piezo position it was promised there, the stage
+# speed, the state x1 x2 z, and x1' x2' z' D'), and the caller's promise for this call
 WC_J = 0
 WC_JQ = 7
 WC_WI = 12
 WC_AGE = 21
 WC_H = 22
-N_WC = 23
+WC_FT = 23
+WC_FU = 24
+WC_FVS = 25
+WC_FX = 26
+WC_FF = 29
+WC_U_END = 33
+N_WC = 34
+#: W^-1 is reused while h stays within this fraction of the h it was made for: the stepper's
+#: h at the end of a period is ``t1 - t``, which rounding moves by an ulp from period to period
+H_SAME = 1e-12
 
 
 @jit
@@ -108,11 +120,25 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
     k_out = 0
     while k_out < t_out.size and t_out[k_out] <= t0:
         k_out += 1
+    u_end = wc[WC_U_END]
+    wc[WC_U_END] = math.nan
     if t1 <= t0:
         return Result(OK, h, k_out, t0)
     t = t0
-    f0, f1_, f2, f3, f4 = sprung_f(t, x1, x2, z, p)
-    stats[S_RHS] += 1
+    if (
+        wc[WC_FT] == t0 and wc[WC_FU] == p[I_U0] and p[I_TA] == t0 and wc[WC_FVS] == p[I_VS]
+        and wc[WC_FX] == x1 and wc[WC_FX + 1] == x2 and wc[WC_FX + 2] == z
+    ):  # fmt: skip
+        # the last call ended here, on this state, and the piezo is where that call's caller
+        # said it would be: its last right-hand side is this one's first (but for the drive's
+        # work, whose piezo rate is this period's)
+        f0, f1_, f2, f4 = wc[WC_FF], wc[WC_FF + 1], wc[WC_FF + 2], wc[WC_FF + 3]
+        fn, fl = sprung_forces(t, x1, z, p)
+        f3 = fl * p[I_VS] + fn * p[I_UDOT]
+    else:
+        f0, f1_, f2, f3, f4 = sprung_f(t, x1, x2, z, p)
+        stats[S_RHS] += 1
+    wc[WC_FT] = math.nan
     h = min(h, hmax, t1 - t0)
     g = ROS2_GAMMA
     a0 = atol[0]
@@ -131,7 +157,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
             h = t1 - t
             last = True
         gh = g * h
-        if wc[WC_AGE] >= JAC_REUSE or wc[WC_H] != h:
+        if wc[WC_AGE] >= JAC_REUSE or abs(wc[WC_H] - h) > H_SAME * h:
             if wc[WC_AGE] >= JAC_REUSE or wc[WC_H] < 0.0:
                 _jacobian(t, x1, x2, z, p, wc)
                 stats[S_JAC] += 1
@@ -210,6 +236,11 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
             fac = 1.0
         h = min(h * fac, hmax)
     y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
+    wc[WC_FT] = t
+    wc[WC_FU] = u_end
+    wc[WC_FVS] = p[I_VS]
+    wc[WC_FX], wc[WC_FX + 1], wc[WC_FX + 2] = x1, x2, z
+    wc[WC_FF], wc[WC_FF + 1], wc[WC_FF + 2], wc[WC_FF + 3] = f0, f1_, f2, f4
     return Result(OK, h, k_out, t)
 
 
@@ -220,6 +251,8 @@ def cache():
     wc = np.zeros(N_WC)
     wc[WC_AGE] = 1e9
     wc[WC_H] = -1.0
+    wc[WC_FT] = math.nan
+    wc[WC_U_END] = math.nan
     return wc
 
 
