@@ -60,6 +60,15 @@ NEWTON_MAXITER = 10
 # after the step had grown (38% of the steps; 23% with it, 24% -> 8% at rtol 1e-4)
 THETA_GROW = 0.05
 THETA_GROW_MAX = 2.0
+# RADAU5 abandons a stage iteration, and the step, as soon as the contraction rate so far says
+# the iterations left cannot bring the increment under the Newton tolerance (the prediction
+# ``dyth`` >= 1).  On fig6 at rtol 1e-3 most of the rejections left (247 of 304, the rest 51
+# divergences and 6 error tests) were such predictions, and most of those iterations converge
+# when let run: the rate measured on the first iterates of a slip onset is pessimistic.  The
+# step is abandoned when the prediction misses by DYTH_GIVE_UP or more (or the iteration
+# diverges): rejected steps 23% -> 11% on fig6 at rtol 1e-3 (fig10 20 um/s: 23% -> 9%), at
+# the same work for the same error over rtol 1e-2 to 1e-6 (right-hand sides against error).
+DYTH_GIVE_UP = 30.0
 jit = njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
@@ -297,7 +306,7 @@ def radau_integrate(
                     break  # diverging
                 faccon = theta / (1.0 - theta)
                 dyth = faccon * dn * theta ** (NEWTON_MAXITER - 1 - n_iter) / newton_tol
-                if dyth >= 1.0:
+                if dyth >= DYTH_GIVE_UP:
                     # too slow to converge in the iterations left: shrink by what it lacks
                     qnewt = max(1e-4, min(20.0, dyth))
                     hfail = 0.8 * qnewt ** (-1.0 / (4.0 + NEWTON_MAXITER - 1 - n_iter))

@@ -35,7 +35,12 @@ def test_true_stick_on_the_reduced_tier_matches_a_tight_run():
 
 def test_radau_rejects_fewer_steps_at_loose_tolerance():
     # fig6 at rtol 1e-3: the stage iterations that failed after a step grew were 518 of 526
-    # rejections (38% of the steps) before the growth was held by the contraction rate
+    # rejections (38% of the steps) before the growth was held by the contraction rate, and
+    # 23% were rejected while a pessimistic prediction abandoned iterations that converge
     p = Parameters(R=4e-6)
     tr = simulate(p, 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-3)
-    assert tr.stats["rejected"] / tr.stats["steps"] < 0.3
+    assert tr.stats["rejected"] / tr.stats["steps"] < 0.15
+    # and the run is as accurate as the tolerance asks: against one at 1e-8
+    ref = simulate(p, 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-8)
+    err = np.max(np.abs(tr.lateral_force - ref.lateral_force)) / np.ptp(ref.lateral_force)
+    assert err < 0.05
