@@ -16,7 +16,9 @@ controller (the peer that uses the lease) has no such limit.  While the observer
 together are over their budget, at most :data:`THROTTLE_READS` requests are read per
 :data:`THROTTLE_SLICE`.  Request frames are refused before unpacking when longer than
 ``MAX_MESSAGE`` (ZeroMQ drops the peer); a message of more than one frame closes its
-connection; a peer's queue is bounded (``RCVHWM``); fetched data not yet taken off the
+connection, and (without CurveZMQ, whose authenticator answers the handshakes then) the
+server's own ZAP handler refuses new connections from its address for
+:data:`REFUSE_AFTER_MANY_FRAMES`; a peer's queue is bounded (``RCVHWM``); fetched data not yet taken off the
 socket by a peer is bounded per peer and in all (:data:`FETCH_PEER`, :data:`FETCH_ALL`).
 
 Security: loopback binds need nothing.  Any other address needs CurveZMQ:
@@ -62,6 +64,11 @@ FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its 
 FETCH_ALL = 32 << 20  # ... and all peers together
 PEERS = 4096  # peers whose budgets are kept (the least recently heard from is forgotten)
 KEY_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: s during which new connections from an address are refused after one of its connections sent
+#: a message of many frames (its handshake fails, so nothing it queued is sent); without it a
+#: flood of such messages reconnecting every 100 ms pushed 540 MB/s through the server's core
+REFUSE_AFTER_MANY_FRAMES = 2.0
+ZAP_ENDPOINT = "inproc://zeromq.zap.01"  # where libzmq asks whether to admit a connection (RFC 27)
 _WAITING = object()  # a wait_until answered later
 #: the reply to a peer over its budget (the driver waits a little and asks again)
 RATE_LIMITED = LFAError(
@@ -200,6 +207,8 @@ class Server:
             self.secop = SecopShell(self.device, o.secop, self._log)
         self.ctx = zmq.Context()
         self.auth = None
+        self.zap = None  # the handler of new connections' handshakes (without CurveZMQ)
+        self._refused: dict = {}  # address -> until (monotonic s): its new connections are refused
         self.router = self.ctx.socket(zmq.ROUTER)
         self.pub = self.ctx.socket(zmq.PUB)
         self._configure_sockets(curve)
@@ -250,6 +259,13 @@ class Server:
         # piling up tens of MB in socket buffers
         self.pub.setsockopt(zmq.SNDHWM, 100)
         self.pub.setsockopt(zmq.SNDBUF, 1 << 16)
+        if not curve:
+            # the server answers the command socket's handshakes itself (ZAP, in its loop): it
+            # admits every connection but from an address in its refusal period
+            self.zap = self.ctx.socket(zmq.REP)
+            self.zap.setsockopt(zmq.LINGER, 0)
+            self.zap.bind(ZAP_ENDPOINT)
+            r.setsockopt(zmq.ZAP_DOMAIN, b"lfa-sim")
         if curve:
             from zmq.auth import load_certificate
             from zmq.auth.thread import ThreadAuthenticator
@@ -434,10 +450,15 @@ class Server:
             conn = _connection_of(frames[-1])
             if conn is not None and _drop_connection(conn):
                 self._dropped += 1
+                refusing = ""
+                if self.zap is not None:
+                    self._refused[conn[1][0]] = now + REFUSE_AFTER_MANY_FRAMES
+                    refusing = f"; its new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s"
                 if now - self._dropped_logged > 10.0:
                     self._log(
                         f"lfa-sim: closed a connection from {conn[1][0]}: a message of {len(frames) - 1} "
-                        f"frames (a request is one frame; {self._dropped} such since the last note)"
+                        f"frames (a request is one frame; {self._dropped} such since the last "
+                        f"note){refusing}"
                     )
                     self._dropped, self._dropped_logged = 0, now
             return
@@ -508,6 +529,31 @@ class Server:
         if tracker is not None and not tracker.done:
             p.fetches.append((tracker, len(out)))
 
+    def _serve_zap(self):
+        """Answer the handshakes waiting (ZAP 1.0, RFC 27): 200 but for an address whose
+        refusal period runs (a connection of it sent a message of many frames), 400 then."""
+        now = time.monotonic()
+        while True:
+            try:
+                req = self.zap.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            if len(req) < 6:
+                # not a ZAP request libzmq would send: answer with what can be answered
+                rid = req[1] if len(req) > 1 else b""
+                self.zap.send_multipart([b"1.0", rid, b"400", b"bad request", b"", b""])
+                continue
+            address = req[3].decode("utf-8", "replace")
+            until = self._refused.get(address)
+            if until is not None and now >= until:
+                del self._refused[address]
+                until = None
+            if until is None:
+                reply = [b"200", b"OK", b"anonymous"]
+            else:
+                reply = [b"400", b"refused for a while: a message of many frames came from here", b""]
+            self.zap.send_multipart([b"1.0", req[1], *reply, b""])
+
     def _serve_requests(self, until: float):
         """Requests, until none is waiting or ``until`` (monotonic s) has come.  While the
         observers together are over their budget, at most :data:`THROTTLE_READS` requests are
@@ -564,6 +610,8 @@ class Server:
         dev = self.device
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
+        if self.zap is not None:
+            poller.register(self.zap, zmq.POLLIN)
         secop_registered: set = set()
         scale = None
         next_due = time.monotonic()
@@ -579,6 +627,8 @@ class Server:
             wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
             secop_registered = self._register_secop(poller, secop_registered)
             ready = self._poll(poller, wait if block_wall else 0.0, now)
+            if self.zap is not None and self.zap in ready:
+                self._serve_zap()
             if self.router in ready:
                 self._serve_requests(min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
@@ -645,6 +695,8 @@ class Server:
     def _close_sockets(self):
         for s in (self.router, self.pub):
             s.close(linger=100)
+        if self.zap is not None:
+            self.zap.close(linger=0)
         if self.auth:
             self.auth.stop()
         self.ctx.term()

@@ -162,12 +162,23 @@ def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None):
     ready.release()  # set up (its imports, its core, its priority): the attack starts on ``go``
     go.wait()
     n = 0
+    stuck = None  # since when the socket has had no connection to send on
     while not stop.is_set() and os.getppid() == parent:  # an orphan stops
         try:
             a.send(n)
             n += 1
+            stuck = None
         except zmq.Again:
             time.sleep(0.0005)
+            if kind == "many-frame messages":
+                # the server refuses this address's connections for a while after such a
+                # message, and a refused socket gives up: a determined attacker opens another
+                # every 100 ms (libzmq's own reconnection interval)
+                now = time.monotonic()
+                stuck = stuck or now
+                if now - stuck >= 0.1:
+                    a.reconnect()
+                    stuck = None
         if kind != "fetch, never read":
             while a.s.poll(0):
                 a.s.recv_multipart()

@@ -503,27 +503,52 @@ def test_the_bytes_an_observer_fetches_count_against_its_budget(server_factory):
 
 
 def test_a_message_of_many_frames_closes_its_connection_and_says_why(server_factory):
+    from lfa_sim.server import REFUSE_AFTER_MANY_FRAMES
+
     srv = server_factory().wait_ready()
-    s = zmq.Context.instance().socket(zmq.DEALER)
-    s.setsockopt(zmq.LINGER, 0)
-    events = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)  # before it connects
+    ctx = zmq.Context.instance()
+    watched = zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+
+    def watched_dealer():
+        d = ctx.socket(zmq.DEALER)
+        d.setsockopt(zmq.LINGER, 0)
+        return d, d.get_monitor_socket(watched)  # before it connects
+
+    def events_until(mon, event, seconds=10.0):
+        seen = []
+        deadline = time.monotonic() + seconds
+        while event not in seen and mon.poll(max(1, int(1000 * (deadline - time.monotonic())))):
+            seen.append(zmq.utils.monitor.recv_monitor_message(mon)["event"])
+        return seen
+
+    s, events = watched_dealer()
+    late, late_events = watched_dealer()
     s.connect(srv.endpoint)
     try:
-        assert events.poll(10000)
-        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
+        assert events_until(events, zmq.EVENT_CONNECTED)[-1] == zmq.EVENT_CONNECTED
         s.send_multipart([b"\x01" * 1000] * 20)
-        assert events.poll(10000)  # the server ends the connection
-        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_DISCONNECTED
-        assert events.poll(10000)  # the socket connects again, and a request is answered as ever
-        assert zmq.utils.monitor.recv_monitor_message(events)["event"] == zmq.EVENT_CONNECTED
+        dropped = time.monotonic()
+        assert zmq.EVENT_DISCONNECTED in events_until(events, zmq.EVENT_DISCONNECTED)  # the server ends it
         while s.poll(200):  # the error reply, where it got out before the connection closed
             assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"
-        assert ask(s, "ping", 7)["ok"]
+        # and refuses this address's new connections for a while: their handshakes fail, so a
+        # flood of such messages cannot even be sent; the socket's own attempt again, and another's
+        assert zmq.EVENT_HANDSHAKE_FAILED_AUTH in events_until(events, zmq.EVENT_HANDSHAKE_FAILED_AUTH)
+        late.connect(srv.endpoint)
+        assert zmq.EVENT_HANDSHAKE_FAILED_AUTH in events_until(late_events, zmq.EVENT_HANDSHAKE_FAILED_AUTH)
+        assert time.monotonic() - dropped < REFUSE_AFTER_MANY_FRAMES
+        # after it, a new connection from here is served as ever
+        time.sleep(max(0.0, dropped + REFUSE_AFTER_MANY_FRAMES + 0.2 - time.monotonic()))
+        with LFA(srv.endpoint, timeout=10) as lfa:
+            assert lfa.identify()["simulated"]
     finally:
-        s.disable_monitor()
-        events.close(linger=0)
-        s.close(linger=0)
-    assert "a message of 20 frames (a request is one frame" in srv.log()  # the server's log says why
+        for sock, mon in ((s, events), (late, late_events)):
+            sock.disable_monitor()
+            mon.close(linger=0)
+            sock.close(linger=0)
+    log = srv.log()
+    assert "a message of 20 frames (a request is one frame" in log  # the server's log says why
+    assert f"new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s" in log
 
 
 # -- low ------------------------------------------------------------------------------------------

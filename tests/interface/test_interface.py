@@ -209,29 +209,33 @@ def test_after_the_fuzzer_the_instrument_is_as_it_was(fuzz_target):
 
 
 def test_oversized_and_multipart_frames_are_refused(server_factory):
+    from lfa_sim.server import REFUSE_AFTER_MANY_FRAMES
+
     srv = server_factory().wait_ready()
     ctx = zmq.Context.instance()
     s = ctx.socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 0)
     s.connect(srv.endpoint)
+    t = None
     try:
         s.send_multipart([b"a", b"b"])  # more than one frame: the server drops the connection
-        # and the socket, connected again, is answered as ever (its request is sent again until
-        # a reply comes: one sent before the socket notices the closing can be lost with it)
-        deadline = time.monotonic() + 30
-        while True:
-            s.send(P.encode_request(P.Request(id=1, op="ping")))
-            if s.poll(1000):
-                reply = P.decode_reply(s.recv())
-                if reply["id"] == 1:
-                    break
-            assert time.monotonic() < deadline, "no reply after the connection was closed"
-        assert reply["ok"]
-        s.send(b"\x00" * (P.MAX_MESSAGE + 10_000))  # over MAXMSGSIZE: the server drops the peer
+        # and refuses this address's new connections for a while; after it, a new socket is
+        # answered as ever (test_abuse follows the refusal itself)
+        time.sleep(REFUSE_AFTER_MANY_FRAMES + 0.3)
+        t = ctx.socket(zmq.DEALER)
+        t.setsockopt(zmq.LINGER, 0)
+        t.connect(srv.endpoint)
+        t.send(P.encode_request(P.Request(id=1, op="ping")))
+        assert t.poll(10_000)
+        reply = P.decode_reply(t.recv())
+        assert reply["id"] == 1 and reply["ok"]
+        t.send(b"\x00" * (P.MAX_MESSAGE + 10_000))  # over MAXMSGSIZE: the server drops the peer
         with LFA(srv.endpoint, timeout=5) as lfa:
             assert lfa.identify()["simulated"]  # and keeps serving everyone else
     finally:
         s.close(linger=0)
+        if t is not None:
+            t.close(linger=0)
 
 
 # -- security ---------------------------------------------------------------------------------
