@@ -439,6 +439,26 @@ class Server:
             p.tokens = max(p.tokens - spent, -PEER_RATE)
             self.observers.tokens = max(self.observers.tokens - spent, -OBSERVERS_RATE)
 
+    def _drop_many_frames(self, frames, now):
+        """Close the connection a message of many frames came in on and, without CurveZMQ, refuse
+        its address's new connections for :data:`REFUSE_AFTER_MANY_FRAMES`; the log says so."""
+        conn = _connection_of(frames[-1])
+        if conn is not None and _drop_connection(conn):
+            self._dropped += 1
+            refusing = ""
+            if self.zap is not None:
+                if len(self._refused) >= PEERS:  # addresses rotated: forget the expired
+                    self._refused = {a: u for a, u in self._refused.items() if u > now}
+                self._refused[conn[1][0]] = now + REFUSE_AFTER_MANY_FRAMES
+                refusing = f"; its new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s"
+            if now - self._dropped_logged > 10.0:
+                self._log(
+                    f"lfa-sim: closed a connection from {conn[1][0]}: a message of {len(frames) - 1} "
+                    f"frames (a request is one frame; {self._dropped} such since the last "
+                    f"note){refusing}"
+                )
+                self._dropped, self._dropped_logged = 0, now
+
     def _answer(self, ident, frames, p: Peer, now):
         if len(frames) != 2:
             # not a client of this protocol (a request is one frame, and ZeroMQ cannot bound the
@@ -447,20 +467,7 @@ class Server:
             # streaming megabytes past the budgets; the error reply is sent first, but the
             # closing usually overtakes it: the server's log says why
             self._reply(ident, P.encode_reply(None, error=P.ProtocolError("a request is one frame")))
-            conn = _connection_of(frames[-1])
-            if conn is not None and _drop_connection(conn):
-                self._dropped += 1
-                refusing = ""
-                if self.zap is not None:
-                    self._refused[conn[1][0]] = now + REFUSE_AFTER_MANY_FRAMES
-                    refusing = f"; its new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s"
-                if now - self._dropped_logged > 10.0:
-                    self._log(
-                        f"lfa-sim: closed a connection from {conn[1][0]}: a message of {len(frames) - 1} "
-                        f"frames (a request is one frame; {self._dropped} such since the last "
-                        f"note){refusing}"
-                    )
-                    self._dropped, self._dropped_logged = 0, now
+            self._drop_many_frames(frames, now)
             return
         frame = frames[1].bytes
         try:

@@ -635,3 +635,24 @@ def test_a_scene_too_heavy_for_real_time_is_reported(server_factory):
     while "cannot keep" not in srv.log():
         assert time.monotonic() < deadline
         time.sleep(0.5)
+
+
+def test_the_refused_addresses_stay_bounded(monkeypatch):
+    # an attacker rotating its addresses cannot grow the refusal list without bound: past
+    # PEERS entries, the expired ones are forgotten before a new one is added
+    from types import SimpleNamespace
+
+    from lfa_sim import server
+
+    peer = {"address": None}
+    monkeypatch.setattr(server, "_connection_of", lambda frame: (3, (peer["address"], 4000)))
+    monkeypatch.setattr(server, "_drop_connection", lambda conn: True)
+    logged = []
+    srv = SimpleNamespace(zap=object(), _refused={}, _dropped=0, _dropped_logged=-1e9, _log=logged.append)
+    frames = [b"id", b"a", b"b"]
+    for i in range(3 * server.PEERS):
+        peer["address"] = f"10.0.{i // 256}.{i % 256}"
+        server.Server._drop_many_frames(srv, frames, now=i * server.REFUSE_AFTER_MANY_FRAMES / 100)
+    assert len(srv._refused) <= server.PEERS
+    assert peer["address"] in srv._refused  # the latest is refused
+    assert logged and "refused for" in logged[0]
