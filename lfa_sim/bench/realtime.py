@@ -116,10 +116,9 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
     the tip slides slower than the stage drives (the spring loads), "slip" otherwise.
     """
     from .. import scenes, schema
-    from ..engine.layout import E_H, MD_IDEAL, N_CH, ST_RTOL
-    from ..engine.ticks import advance, replay_contact
+    from ..engine.layout import E_H, N_CH, ST_RTOL
+    from ..engine.ticks import advance, contact_tier, replay_contact
     from ..instrument.daq import DQ_DT
-    from ..numerics.kernels import REDUCED, RS_QUASISTATIC, RS_SPRUNG
     from ..numerics.toolbox import S_REJECTED, S_STEPS
     from ..physics import rate_state
     from ..physics.parameters import I_TA, I_U0, I_UDOT, I_VS
@@ -152,9 +151,18 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
         rec[i] = c.k[I_U0], c.k[I_UDOT], c.k[I_TA], c.k[I_VS]
         steps[i] = w.stats[S_STEPS] - st0
         rejected[i] = w.stats[S_REJECTED] - rj0
-        slow[i] = s.y[1] + c.k[I_VS] < c.k[I_VS]  # the tip's sliding speed below the drive's
-    rsf = rate_state.is_rate_state(sc.contact.law)
-    tier = (RS_QUASISTATIC if s.md[MD_IDEAL] == 1 else RS_SPRUNG) if rsf else REDUCED
+        slow[i] = s.y[1] < 0.0  # x2: the tip's speed relative to the drive's
+    rsf = rate_state.is_rate_state(sc.contact.law)  # then y[1] is a state variable
+    tier = contact_tier(s.md)
+
+    def replay(w3, k, y, m):
+        replay_contact(
+            rec[:m], rec_y, rec_h, k, c.st[ST_RTOL], c.atol, c.dq[DQ_DT], tier, y, w3.stats, w3.wc,
+            w3.t_sub, w3.y_sub, w3.f0, w3.f1, w3.k1, w3.k2, w3.u, w3.ynew, w3.ft, w3.J, w3.M, w3.piv,
+            w3.jstate,
+        )  # fmt: skip
+
+    replay(sc.engine()._w, c.k.copy(), s.y.copy(), 2)  # compiled (first use) outside the timing
     loop_s, contact_s, noise_s = [], [], []
     for _ in range(repeats):
         e2 = sc.engine()
@@ -170,14 +178,9 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
         e3._noise_l.block(n)
         e3._noise_n.block(n)
         noise_s.append(time.perf_counter() - t)
-        w3 = e3._w
-        k = c.k.copy()
-        y = s.y.copy()
+        k, y = c.k.copy(), s.y.copy()
         t = time.perf_counter()
-        replay_contact(
-            rec, rec_y, rec_h, k, c.st[ST_RTOL], c.atol, c.dq[DQ_DT], tier, y, w3.stats, w3.wc, w3.t_sub,
-            w3.y_sub, w3.f0, w3.f1, w3.k1, w3.k2, w3.u, w3.ynew, w3.ft, w3.J, w3.M, w3.piv, w3.jstate,
-        )  # fmt: skip
+        replay(e3._w, k, y, n)
         contact_s.append(time.perf_counter() - t)
     ns = 1e9 / n
 

@@ -62,7 +62,7 @@ from ..instrument.stage import (
 )
 from ..numerics import ros2
 from ..numerics.kernels import REDUCED, RS_QUASISTATIC, RS_SPRUNG
-from ..numerics.sprung_ros2 import WC_AGE, WC_U_END, sprung_ros2
+from ..numerics.sprung_ros2 import WC_AGE, sprung_ros2
 from ..numerics.toolbox import OK, STEP_TOO_SMALL
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, I_TA, I_U0, I_UDOT, I_VS
 from .layout import (
@@ -137,26 +137,29 @@ EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
 
 def _contact_step(
-    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
-):
+    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
+    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+):  # fmt: skip
     """The contact over one period ``(t, t + dt]``, with its analog points ``t_sub`` into
-    ``y_sub``: ``(status, h, points done)``.  ``wc`` None: the generic ROS2 on ``tier`` (the
-    ideal loop's reduced tier, any rate-and-state contact); otherwise the scalar ROS2 of the
-    sprung tier, ``wc`` its Jacobian cache.  Chosen by type when the tick loop is compiled, so
-    that each compiles one stepper only: the sprung tier's loop never builds the generic one's
-    array kernels for every tier (nor the other way round), which halves the first compile of
-    ``lfa-sim serve`` on a ploughing scene."""
+    ``y_sub``: ``(status, h, points done)``; ``u_end``, the piezo position the next period
+    starts from (see :func:`~lfa_sim.numerics.sprung_ros2.sprung_ros2`).  ``wc`` None: the
+    generic ROS2 on ``tier`` (the ideal loop's reduced tier, any rate-and-state contact);
+    otherwise the scalar ROS2 of the sprung tier, ``wc`` its Jacobian cache.  Chosen by type
+    when the tick loop is compiled, so that each compiles one stepper only: the sprung tier's
+    loop never builds the generic one's array kernels for every tier (nor the other way
+    round), which halves the first compile of ``lfa-sim serve`` on a ploughing scene."""
     raise NotImplementedError("compiled only: called from the tick loop")
 
 
 @overload(_contact_step, inline="always")
 def _contact_step_typed(
-    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate
-):
+    wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
+    f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
+):  # fmt: skip
     if isinstance(wc, types.NoneType):
 
         def generic(
-            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
             f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
         ):  # fmt: skip
             return _generic_period(
@@ -167,10 +170,10 @@ def _contact_step_typed(
         return generic
 
     def sprung(
-        wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+        wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
         f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
     ):  # fmt: skip
-        return _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, wc)
+        return _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats, wc)
 
     return sprung
 
@@ -189,34 +192,14 @@ def _generic_period(
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats, wc):
+def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats, wc):
     """The sprung tier's ROS2 over one period: ``(status, h, points done)``.  Compiled apart
     from the tick loop (inlined, it doubles the loop's first compile) and without reference
     counts (a count per array argument and call costs more than the step's arithmetic)."""
-    status, h, ko, _ = sprung_ros2(y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc)
+    status, h, ko, _ = sprung_ros2(
+        y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc, u_end
+    )
     return status, h, ko
-
-
-def _promise_end(wc, u_end):
-    """Tell the sprung stepper the piezo position (relative to the surface) the next period
-    starts from, ``u_end``: if the next period does start there, on the state this one ends
-    on, the stepper reuses its last right-hand side as its first.  Nothing for the generic."""
-    raise NotImplementedError("compiled only: called from the tick loop")
-
-
-@overload(_promise_end, inline="always")
-def _promise_end_typed(wc, u_end):
-    if isinstance(wc, types.NoneType):
-
-        def generic(wc, u_end):
-            pass
-
-        return generic
-
-    def sprung(wc, u_end):
-        wc[WC_U_END] = u_end
-
-    return sprung
 
 
 def _fresh_jacobian(wc, jstate):
@@ -237,6 +220,15 @@ def _fresh_jacobian_typed(wc, jstate):
         wc[WC_AGE] = 1e9
 
     return sprung
+
+
+@njit(nogil=True, error_model="numpy", inline="always")
+def contact_tier(md):
+    """The tier the generic ROS2 runs for modes ``md``: a rate-and-state contact's (with the
+    ideal loop without inertia), else the reduced tier (the ideal loop's ploughing contact)."""
+    if md[MD_RATE_STATE] == 1:
+        return RS_QUASISTATIC if md[MD_IDEAL] == 1 else RS_SPRUNG
+    return REDUCED
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -273,7 +265,7 @@ def ticks(
     # the generic ROS2 runs the ideal loop's reduced tier and any rate-and-state contact (the
     # engine passes ``wc`` None), the scalar one the sprung tier (``wc`` its Jacobian cache):
     # see _contact_step
-    generic_tier = (RS_QUASISTATIC if ideal else RS_SPRUNG) if rsf else REDUCED
+    generic_tier = contact_tier(md)
     surface = st[ST_SURFACE]
     rtol = st[ST_RTOL]
     pmon = st[ST_MONITOR]
@@ -368,9 +360,8 @@ def ticks(
             k[I_U0] = 0.0
             k[I_UDOT] = u1 / dt
         if contact and not rigid:
-            _promise_end(wc, u1)
             status, h, ko = _contact_step(
-                wc, generic_tier, y, t, dt, t_sub, y_sub, k, rtol, atol, es[E_H], stats,
+                wc, generic_tier, y, t, dt, t_sub, y_sub, k, rtol, atol, es[E_H], u1, stats,
                 f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
             )  # fmt: skip
             es[E_H] = h
@@ -530,9 +521,9 @@ def replay_contact(
         t = rec[i, 2]
         for j in range(q):
             t_sub[j] = t + (j + 1) * dt / q
-        _promise_end(wc, rec[i + 1, 0] if i + 1 < n else math.nan)
+        u_end = rec[i + 1, 0] if i + 1 < n else math.nan
         status, h, ko = _contact_step(
-            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, stats,
+            wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
             f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
         )  # fmt: skip
         if status != OK:

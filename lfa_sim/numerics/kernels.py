@@ -400,7 +400,14 @@ def sprung_f(t, x1, x2, z, p):
     and by indentation."""
     dx1, dx2, zd, fn, fl, ff = sprung_rates(t, x1, x2, z, p)
     v = x2 + p[I_VS]
-    return dx1, dx2, zd, fl * p[I_VS] + fn * p[I_UDOT], ff * v + fn * zd
+    return dx1, dx2, zd, drive_power(fn, fl, p), ff * v + fn * zd
+
+
+@jit_inline
+def drive_power(fn, fl, p):
+    """``W'``: the power the stage drive and the piezo put into the unit under the forces
+    ``(F_n, F_l)`` (W)."""
+    return fl * p[I_VS] + fn * p[I_UDOT]
 
 
 @jit_inline

@@ -16,9 +16,9 @@ import math
 
 from numba import njit
 
-from ..physics.parameters import I_TA, I_U0, I_UDOT, I_VS
+from ..physics.parameters import I_TA, I_U0, I_VS
 from ..physics.systems import sprung_forces
-from .kernels import sprung_f, sprung_ft, sprung_jacobian_augmented
+from .kernels import drive_power, sprung_f, sprung_ft, sprung_jacobian_augmented
 from .ros2 import JAC_REUSE
 from .tableaus import ROS2_GAMMA
 from .toolbox import (
@@ -39,8 +39,8 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 
 # slots of the cache ``wc``: J (7 nonzeros of the physical block, 5 of the quadrature rows),
 # W^-1 (9), then the Jacobian's age and the h of W^-1, as ros2's jstate; then the right-hand
-# side the last call ended on (its time, the piezo position it was promised there, the stage
-# speed, the state x1 x2 z, and x1' x2' z' D'), and the caller's promise for this call
+# side the last call ended on (its time, the piezo position its caller promised there, the
+# stage speed, the state x1 x2 z, and x1' x2' z' D')
 WC_J = 0
 WC_JQ = 7
 WC_WI = 12
@@ -51,8 +51,7 @@ WC_FU = 24
 WC_FVS = 25
 WC_FX = 26
 WC_FF = 29
-WC_U_END = 33
-N_WC = 34
+N_WC = 33
 #: W^-1 is reused while h stays within this fraction of the h it was made for: the stepper's
 #: h at the end of a period is ``t1 - t``, which rounding moves by an ulp from period to period
 H_SAME = 1e-12
@@ -108,9 +107,13 @@ def _invert_w(gh, wc):
 
 
 @jit_inline
-def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc):
+def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc, u_end=math.nan):
     """Advance ``y = (x1, x2, z, W, D)`` (in place) from ``t0`` to ``t1``; dense output of
     ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns a :data:`~lfa_sim.numerics.toolbox.Result`.
+
+    ``u_end``: the piezo position (``p[I_U0]``) the caller will start the next call from; if it
+    does, at ``t1`` and on the state this call ends on, that call starts from this one's last
+    right-hand side.
     """
     x1 = y[0]
     x2 = y[1]
@@ -120,8 +123,6 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
     k_out = 0
     while k_out < t_out.size and t_out[k_out] <= t0:
         k_out += 1
-    u_end = wc[WC_U_END]
-    wc[WC_U_END] = math.nan
     if t1 <= t0:
         return Result(OK, h, k_out, t0)
     t = t0
@@ -134,7 +135,7 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
         # work, whose piezo rate is this period's)
         f0, f1_, f2, f4 = wc[WC_FF], wc[WC_FF + 1], wc[WC_FF + 2], wc[WC_FF + 3]
         fn, fl = sprung_forces(t, x1, z, p)
-        f3 = fl * p[I_VS] + fn * p[I_UDOT]
+        f3 = drive_power(fn, fl, p)
     else:
         f0, f1_, f2, f3, f4 = sprung_f(t, x1, x2, z, p)
         stats[S_RHS] += 1
@@ -252,7 +253,6 @@ def cache():
     wc[WC_AGE] = 1e9
     wc[WC_H] = -1.0
     wc[WC_FT] = math.nan
-    wc[WC_U_END] = math.nan
     return wc
 
 
