@@ -16,12 +16,14 @@ import numpy as np
 from numba import njit
 
 from ..physics.material import is_set_valued
+from ..physics.parameters import I_VS
 from ..physics.systems import quasistatic_speed
 from .kernels import (
     MODE_AUTO,
     MODE_BACKWARD,
     MODE_FORWARD,
     MODE_STICK,
+    interpolated_speeds,
     inertia_time,
     quasistatic_rhs,
     slip_speed_signed,
@@ -42,7 +44,6 @@ from .toolbox import (
     Result,
     error_norm,
     grid_end,
-    grid_start,
 )
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -99,10 +100,145 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
         ynew[i] = u[i]  # stage 7 is evaluated at the fifth-order solution (FSAL)
 
 
+#: steps with fewer samples are written sample by sample (see :func:`_write_positions`)
+SHORT_STEP = 16
+
+
+@jit
+def _quartic_columns(X, Z, V, th0, dth, C, ya, yb, v0, dv, vs, with_v):
+    """``X[j]``, ``Z[j]``: the step's two quartics at ``theta = th0 + j dth``; with ``with_v``,
+    ``V[j] = v0 + j dv - vs``.  The columns are contiguous (``y_out`` is column-major), so
+    this loop vectorises: it is what a sample of a long stick costs."""
+    a0, a1, a2, a3 = C[0, 0], C[1, 0], C[2, 0], C[3, 0]
+    b0, b1, b2, b3 = C[0, 1], C[1, 1], C[2, 1], C[3, 1]
+    if with_v:
+        for j in range(X.size):
+            th = th0 + j * dth
+            X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+            Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+            V[j] = v0 + j * dv - vs
+    else:
+        for j in range(X.size):
+            th = th0 + j * dth
+            X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+            Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+
+
+@jit
+def _column_max(Z, m):
+    """``max(m, Z[:])``, in four independent lanes (a single running maximum is a chain)."""
+    m0 = m1 = m2 = m3 = m
+    n4 = Z.size // 4
+    for i in range(n4):
+        j = 4 * i
+        m0 = Z[j] if Z[j] > m0 else m0
+        m1 = Z[j + 1] if Z[j + 1] > m1 else m1
+        m2 = Z[j + 2] if Z[j + 2] > m2 else m2
+        m3 = Z[j + 3] if Z[j + 3] > m3 else m3
+    for j in range(4 * n4, Z.size):
+        m0 = Z[j] if Z[j] > m0 else m0
+    return max(max(m0, m1), max(m2, m3))
+
+
+@jit
+def _quartic(y0, C, i, th):
+    return y0 + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
+
+
+@jit
+def _largest_depth(Z, C, y1, th0, th1, zmax):
+    """``max(zmax, Z[:])`` for the samples ``Z`` of one step: at an end of the step's samples if
+    its quartic is monotone over them (its derivative cannot change sign on ``[0, th1]``), else
+    by a pass over them."""
+    b0, b1, b2, b3 = C[0, 1], C[1, 1], C[2, 1], C[3, 1]
+    T = max(abs(th0), abs(th1))
+    if 2.0 * abs(b1) * T + 3.0 * abs(b2) * T * T + 4.0 * abs(b3) * T * T * T < abs(b0):
+        return max(zmax, _quartic(y1, C, 1, th0), _quartic(y1, C, 1, th1))
+    return _column_max(Z, zmax)
+
+
+@jit
+def _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext):
+    """Write x1 (column 0) and z (column ``c_z``) at the samples ``k0 .. k1 - 1`` of one step
+    from its quartic (coefficients ``C``); ``ext[1]`` keeps the largest z.
+
+    A step of a few samples (most of them, where the solution moves) is written sample by
+    sample: the column views of a long step cost more than its samples there."""
+    if k1 - k0 < SHORT_STEP:
+        zmax = ext[1]
+        for k in range(k0, k1):
+            th = th0 + (k - k0) * dth
+            y_out[k, 0] = _quartic(y[0], C, 0, th)
+            zk = _quartic(y[1], C, 1, th)
+            y_out[k, c_z] = zk
+            zmax = max(zmax, zk)
+        ext[1] = zmax
+        return
+    X = y_out[k0:k1, 0]
+    Z = y_out[k0:k1, c_z]
+    _quartic_columns(X, Z, X, th0, dth, C, y[0], y[1], 0.0, 0.0, 0.0, False)
+    ext[1] = _largest_depth(Z, C, y[1], th0, th0 + (k1 - 1 - k0) * dth, ext[1])
+
+
+@jit
+def _pending_speeds(y_out, k0, k1, c_z, c_v, p, v_tol):
+    """The speeds of samples ``k0 .. k1 - 1`` from the x1 and z written there, by bisection
+    (:func:`~lfa_sim.numerics.kernels.interpolated_speeds`); returns their smallest ``|v|``."""
+    return interpolated_speeds(y_out[k0:k1, 0], y_out[k0:k1, c_z], y_out[k0:k1, c_v], p[I_VS], p, v_tol)
+
+
+@jit
+def _write_step(y_out, k0, k1, th0, dth, y, C, c_z, c_v, p, v_tol, v_hint, ext):
+    """As :func:`_write_positions`, and the speeds relative to the drive, ``v - v_s``, to
+    column ``c_v``, in the same pass; ``ext[0]`` keeps the smallest ``|v|``.
+
+    The speeds are exact (the law's inverse, :func:`quasistatic_speed`) at the
+    step's first, middle and last samples, and on the straight line between
+    its ends when the middle one is within ``v_tol`` (m/s) of it; else the
+    step's speeds are bisected as
+    :func:`~lfa_sim.numerics.kernels.interpolated_speeds` does.  Returns the
+    last speed (m/s), the next step's warm start.
+    """
+    last = k1 - 1
+    th1 = th0 + (last - k0) * dth
+    mid = (k0 + last) // 2
+    v_a = quasistatic_speed(_quartic(y[0], C, 0, th0), _quartic(y[1], C, 1, th0), p, v_hint)
+    v_b = quasistatic_speed(_quartic(y[0], C, 0, th1), _quartic(y[1], C, 1, th1), p, v_a)
+    v_m = v_a
+    line = True
+    if last - k0 >= 2:
+        th = th0 + (mid - k0) * dth
+        v_m = quasistatic_speed(_quartic(y[0], C, 0, th), _quartic(y[1], C, 1, th), p, v_a)
+        w = (mid - k0) / (last - k0)
+        line = abs(v_m - (v_a + w * (v_b - v_a))) <= v_tol
+    if not line:
+        _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext)
+        ext[0] = min(ext[0], _pending_speeds(y_out, k0, k1, c_z, c_v, p, v_tol))
+        return v_b
+    vs = p[I_VS]
+    X = y_out[k0:k1, 0]
+    Z = y_out[k0:k1, c_z]
+    V = y_out[k0:k1, c_v]
+    _quartic_columns(X, Z, V, th0, dth, C, y[0], y[1], v_a, (v_b - v_a) / max(last - k0, 1), vs, True)
+    ext[1] = _largest_depth(Z, C, y[1], th0, th1, ext[1])
+    V[mid - k0] = v_m - vs
+    V[last - k0] = v_b - vs
+    vmin = min(abs(v_a), abs(v_b), abs(v_m))
+    if not (v_a * v_m > 0.0 and v_m * v_b > 0.0):
+        vmin = 0.0  # the line crosses zero
+    ext[0] = min(ext[0], vmin)
+    return v_b
+
+
+#: a step with fewer samples than this leaves its speeds to one bisection over the run of such
+#: steps (three exact speeds per step would cost more than the step's samples)
+FUSED_SPEEDS = 256
+
+
 @jit
 def dopri_integrate(
     y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, carry,
-    tau_switch=0.0,
+    tau_switch, c_z, c_v, v_tol, ext,
 ):  # fmt: skip
     """Advance the augmented quasistatic state from ``t0`` to ``t1``; returns a :data:`Result`.
 
@@ -110,6 +246,13 @@ def dopri_integrate(
     ``tau_switch > 0`` (the arctan law's slow manifold, see ``hybrid``) it
     stops with status ``SWITCHED`` after the first step where the inertia time
     exceeds ``tau_switch``.
+
+    On the grid, x1 goes to column 0 of ``y_out`` and z to column ``c_z``;
+    ``ext[1]`` keeps the largest z written.  With ``c_v >= 0`` the speed
+    relative to the drive, ``v - v_s``, goes to column ``c_v``: in the same
+    pass for a step of :data:`FUSED_SPEEDS` samples or more (see
+    :func:`_write_step`), by one bisection over each run of shorter steps
+    (:func:`_pending_speeds`); ``ext[0]`` keeps the smallest ``|v|``.
     """
     mode = carry[CARRY_MODE]
     n = y.size
@@ -119,10 +262,20 @@ def dopri_integrate(
     u = np.empty(n)
     tmp = np.empty(n)
     err = np.empty(n)
-    m_out = min(y_out.shape[1], n)
-    C = np.empty((4, n))
+    C = np.empty((4, 2))
     t = t0
-    k_out = grid_start(y, y_out, k_out, g0, srate, t0, m_out)
+    vs = p[I_VS]
+    v_hint = -1.0
+    while k_out < y_out.shape[0] and (g0 + k_out) / srate <= t0:
+        if (g0 + k_out) / srate == t0:
+            y_out[k_out, 0] = y[0]
+            y_out[k_out, c_z] = y[1]
+            ext[1] = max(ext[1], y[1])
+            if c_v >= 0:
+                v_hint = quasistatic_speed(y[0], y[1], p, v_hint)
+                y_out[k_out, c_v] = v_hint - vs
+                ext[0] = min(ext[0], abs(v_hint))
+        k_out += 1
     if mode == MODE_AUTO and is_set_valued(p):
         mode = initial_mode(y, p)
     quasistatic_rhs(mode, y, p, f0)
@@ -132,13 +285,15 @@ def dopri_integrate(
         return Result(OK, h, k_out, t)
     h = min(h, hmax, t1 - t0)
     steps = 0
+    status = OK
+    k_pend = -1  # the first sample of short steps whose speeds are still to be solved for
     while t < t1:
         if steps >= max_steps:
-            carry[CARRY_MODE] = mode
-            return Result(MAX_STEPS, h, k_out, t)
+            status = MAX_STEPS
+            break
         if h <= 1e-14 * max(abs(t), 1e-30):
-            carry[CARRY_MODE] = mode
-            return Result(STEP_TOO_SMALL, h, k_out, t)
+            status = STEP_TOO_SMALL
+            break
         last = False
         if t + 1.01 * h >= t1:
             h = t1 - t
@@ -188,7 +343,7 @@ def dopri_integrate(
         k_end = grid_end(k_out, g0, srate, tn, y_out.shape[0])
         if k_end > k_out:
             # the quartic continuous extension, coefficients once per step (Horner)
-            for i in range(m_out):
+            for i in range(2):
                 for j in range(4):
                     acc = 0.0
                     for st in range(7):
@@ -196,26 +351,25 @@ def dopri_integrate(
                     C[j, i] = h_used * acc
             th0 = ((g0 + k_out) / srate - t) / h_used
             dth = 1.0 / (srate * h_used)
-            if m_out == 2:
-                # the quasistatic tier's two states, written out: the per-sample cost of a
-                # long stick is this loop
-                a0, a1, a2, a3, ya = C[0, 0], C[1, 0], C[2, 0], C[3, 0], y[0]
-                b0, b1, b2, b3, yb = C[0, 1], C[1, 1], C[2, 1], C[3, 1], y[1]
-                for k in range(k_out, k_end):
-                    th = th0 + (k - k_out) * dth
-                    y_out[k, 0] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
-                    y_out[k, 1] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+            if c_v < 0:
+                _write_positions(y_out, k_out, k_end, th0, dth, y, C, c_z, ext)
+            elif k_end - k_out < FUSED_SPEEDS:
+                _write_positions(y_out, k_out, k_end, th0, dth, y, C, c_z, ext)
+                if k_pend < 0:
+                    k_pend = k_out
             else:
-                for k in range(k_out, k_end):
-                    th = th0 + (k - k_out) * dth
-                    for i in range(m_out):
-                        y_out[k, i] = y[i] + th * (C[0, i] + th * (C[1, i] + th * (C[2, i] + th * C[3, i])))
+                if k_pend >= 0:
+                    ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, p, v_tol))
+                    k_pend = -1
+                v_hint = _write_step(y_out, k_out, k_end, th0, dth, y, C, c_z, c_v, p, v_tol, v_hint, ext)
             k_out = k_end
+        finite = True
         for i in range(n):
             y[i] = ynew[i]
-            if not math.isfinite(y[i]):
-                carry[CARRY_MODE] = mode
-                return Result(NOT_FINITE, h, k_out, t)
+            finite = finite and math.isfinite(y[i])
+        if not finite:
+            status = NOT_FINITE
+            break
         t = tn
         if switched:
             if mode == MODE_STICK:
@@ -233,7 +387,9 @@ def dopri_integrate(
         if tau_switch > 0.0:
             vm = quasistatic_speed(y[0], y[1], p)
             if inertia_time(vm, y[1], p) > tau_switch:
-                carry[CARRY_MODE] = mode
-                return Result(SWITCHED, h, k_out, t)
+                status = SWITCHED
+                break
+    if k_pend >= 0:
+        ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, p, v_tol))
     carry[CARRY_MODE] = mode
-    return Result(OK, h, k_out, t)
+    return Result(status, h, k_out, t)

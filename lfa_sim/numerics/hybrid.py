@@ -30,7 +30,7 @@ from numba import njit
 from ..physics.parameters import I_M, I_VS
 from ..physics.systems import quasistatic_speed
 from .dopri import dopri_integrate
-from .kernels import MODE_AUTO, REDUCED, SPEED_TOL, interpolated_speeds
+from .kernels import MODE_AUTO, REDUCED, SPEED_TOL
 from .radau import radau_integrate
 from .toolbox import CARRY_MODE, CARRY_PHASE, OK, SWITCHED, Result
 
@@ -62,10 +62,6 @@ def reduced_hybrid(
     atol_q[1] = atol[2]
     t = t0
     phase = carry[CARRY_PHASE]
-    # the manifold phase's output (x1, z), contiguous, and its n_ctrl (2) not a literal:
-    # dopri_integrate then has the quasistatic tier's signature and compiles once (a strided
-    # view of y_out, or the literal 2, compiled it again)
-    yq_out = np.empty((0, 2))
     while True:
         if phase == INERTIAL:
             r = radau_integrate(
@@ -84,26 +80,17 @@ def reduced_hybrid(
             yq[3] = y[4] + 0.5 * m * (v * v - vm * vm)
             phase = MANIFOLD
         else:
-            k0 = k_out
             carry[CARRY_MODE] = MODE_AUTO
-            if yq_out.shape[0] != y_out.shape[0]:
-                yq_out = np.empty((y_out.shape[0], 2))
+            # the manifold phase writes x1, its speeds and z into y_out's columns 0, 1 and 2
+            # (given as y_out.shape[1] - 3 .. - 1, not as literals, so that dopri_integrate has
+            # the quasistatic tier's signature and compiles once)
+            c3 = y_out.shape[1]
             r = dopri_integrate(
-                yq[:YQ_H], t, t1, g0, srate, k_out, yq_out, p, rtol, atol_q, atol_q.size, yq[YQ_H], hmax,
-                max_steps, stats, carry, tau_switch,
+                yq[:YQ_H], t, t1, g0, srate, k_out, y_out, p, rtol, atol_q, atol_q.size, yq[YQ_H], hmax,
+                max_steps, stats, carry, tau_switch, c3 - 1, c3 - 2, SPEED_TOL * atol[1], ext,
             )  # fmt: skip
             status, k_out, t = r.status, r.k_out, r.t
             yq[YQ_H] = r.h
-            for k in range(k0, k_out):
-                y_out[k, 0] = yq_out[k, 0]
-                y_out[k, 2] = yq_out[k, 1]
-            if k_out > k0:
-                vmin = interpolated_speeds(
-                    y_out[k0:k_out, 0], y_out[k0:k_out, 2], y_out[k0:k_out, 1], vs, p, SPEED_TOL * atol[1]
-                )
-                ext[0] = min(ext[0], vmin)
-                for k in range(k0, k_out):
-                    ext[1] = max(ext[1], y_out[k, 2])
             vm = quasistatic_speed(yq[0], yq[1], p)
             y[0] = yq[0]
             y[1] = vm - vs

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import material
 from .parameters import Parameters
-from .steady import steady_depth, steady_state
+from .steady import as_operands, steady_depth, steady_state
 
 NORMAL_FORCE_RANGE = (400e-9, 150e-3)  # N, the LFA's proven range
 
@@ -32,8 +32,7 @@ def steady_jacobian(p: Parameters, normal_force, drive_speed) -> np.ndarray:
 
     Rows and columns are ``(x1, x2, x3)``.
     """
-    normal_force = np.asarray(normal_force, dtype=float)
-    drive_speed = np.asarray(drive_speed, dtype=float)
+    normal_force, drive_speed = as_operands(normal_force, drive_speed)
     z = steady_depth(p, normal_force, drive_speed)
     law = material.law(p.law)
     rate = p.eta / p.L

@@ -39,6 +39,16 @@ class SteadyState:
     stress: np.ndarray
 
 
+def as_operands(normal_force, drive_speed):
+    """``(F_n, v_s)`` as floats when both are scalars (one operating point: scalar arithmetic is
+    ten times cheaper than on 0-d arrays), else as float arrays that broadcast."""
+    if isinstance(normal_force, (float, int, np.floating, np.integer)) and isinstance(
+        drive_speed, (float, int, np.floating, np.integer)
+    ):
+        return float(normal_force), float(drive_speed)
+    return np.asarray(normal_force, dtype=float), np.asarray(drive_speed, dtype=float)
+
+
 def steady_depth(p: Parameters, normal_force, drive_speed):
     """Eq. (27): ``x3^c = (F_n / 2 pi R + z0 eta v_s / L) / (sigma0 + eta v_s / L)`` (m)."""
     visc = p.eta * drive_speed / p.L
@@ -51,8 +61,7 @@ def steady_state(p: Parameters, normal_force, drive_speed) -> SteadyState:
     ``dF_f/dv_s = sigma' A + sigma A' dz/dv_s`` with ``dz/dv_s`` from Eq. (27);
     for the Bingham law it is Eq. (29) (:func:`dF_dv_eq29`).
     """
-    normal_force = np.asarray(normal_force, dtype=float)
-    drive_speed = np.asarray(drive_speed, dtype=float)
+    normal_force, drive_speed = as_operands(normal_force, drive_speed)
     law = material.law(p.law)
     z = steady_depth(p, normal_force, drive_speed)
     s = law.stress(p, drive_speed)

@@ -142,7 +142,7 @@ def velocity_steps(
     th_scale = [params.d_c / v_scale, params.d_c2 / v_scale]
     atol = np.array([scale_x] + ([] if model == "quasistatic" else [v_scale]) + th_scale) * rtol
     n_samples = int(math.floor(duration * sample_rate + 1e-9)) + 1
-    y_out = np.empty((n_samples, n))
+    y_out = np.empty((n_samples, n), order="F")  # column-major, as Run's (one compile of Radau)
     stats = np.zeros(N_STATS, np.int64)
     ext = np.array([math.inf, -math.inf])
     srate = float(sample_rate)

@@ -222,7 +222,8 @@ class Run:
         """Integrate over the next ``n_samples`` sample periods.
 
         Returns ``(time, y)``: sample times (s) and the tier's state at them,
-        ``y[:, :n]``; with ``include_start`` the current sample comes first.
+        ``y[:, :n]``, column-major (each state's samples contiguous); with
+        ``include_start`` the current sample comes first.
         """
         first = self.samples if include_start else self.samples + 1
         y_out = self.advance_states(n_samples, include_start)
@@ -241,11 +242,13 @@ class Run:
         # integrators: the last sample is exactly the segment's end
         g0 = float(first)
         rate = self.sample_rate
-        y_out = np.empty((last - first + 1, self.n))
+        # column-major: each state's samples contiguous, so the integrators' output loops
+        # vectorise and a column (Trajectory.lateral_force, ...) is one contiguous read
+        y_out = np.empty((last - first + 1, self.n), order="F")
         t0 = self.samples / self.sample_rate
         t1 = last / self.sample_rate
         k_out = 0
-        # (min |x_dot|, max z) over the block: the Radau paths keep it while writing
+        # (min |x_dot|, max z) over the block: the integrators keep it while writing
         ext = np.array([math.inf, -math.inf])
         scanned = False
         if include_start:
@@ -253,14 +256,18 @@ class Run:
             k_out = 1
             if self.tier != kernels.QUASISTATIC:
                 ext[0], ext[1] = abs(self.y[1] + self.k[I_VS]), self.y[2]
+            else:
+                ext[1] = self.y[1]
         tick = time.perf_counter()
         if t1 > t0:
             hmax = t1 - t0
             if self.tier == kernels.QUASISTATIC:
+                # x1 and z to columns 0 and 1; the speeds are solved for apart (Run.speeds)
                 r = dopri.dopri_integrate(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
-                    self.h, hmax, self.max_steps, self.stats, self.carry, 0.0,
+                    self.h, hmax, self.max_steps, self.stats, self.carry, 0.0, 1, -1, 0.0, ext,
                 )  # fmt: skip
+                scanned = True
             elif self.hybrid:
                 r = hybrid.reduced_hybrid(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,

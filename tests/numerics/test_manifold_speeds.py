@@ -44,3 +44,60 @@ def test_radau_rejects_fewer_steps_at_loose_tolerance():
     ref = simulate(p, 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-8)
     err = np.max(np.abs(tr.lateral_force - ref.lateral_force)) / np.ptp(ref.lateral_force)
     assert err < 0.05
+
+
+def _one_step(x1_coeffs, z_coeffs, n=4001, c_v=1):
+    """One DOPRI5 step's samples written by ``_write_step`` into a fresh column-major block:
+    ``(block, ext, p, v_tol)`` at fig6's operating point."""
+    from lfa_sim.numerics.dopri import _write_positions, _write_step
+    from lfa_sim.physics import material
+    from lfa_sim.physics.parameters import kernel_vector
+
+    p = kernel_vector(Parameters(), 7.2e-3, 28e-6, material.ARCTAN)
+    y_out = np.full((n, 3), np.nan, order="F")
+    C = np.array([x1_coeffs, z_coeffs]).T.copy()  # (4, 2): theta^1..theta^4 per state
+    y = np.array([-2e-6, 3e-7, 0.0, 0.0])  # x1 (m), z (m): stuck (v about 6e-12 m/s)
+    ext = np.array([np.inf, -np.inf])
+    v_tol = 1e-3 * 1e-6 * 28e-6
+    if c_v >= 0:
+        _write_step(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, c_v, p, v_tol, -1.0, ext)
+    else:
+        _write_positions(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, ext)
+    return y_out, ext, p, v_tol
+
+
+@pytest.mark.parametrize(
+    ("x1_coeffs", "straight"),
+    [
+        ([1e-9, 0.0, 0.0, 0.0], True),  # a stick that hardly loads: the speeds are one straight line
+        ([-1.5e-5, 2e-6, 0.0, 0.0], False),  # through the arctan law's knee into slip: bisected
+    ],
+)
+def test_a_manifold_step_writes_its_speeds_within_their_tolerance(x1_coeffs, straight):
+    # the manifold phase writes x1, z and the speeds of a step in one pass; the speeds against
+    # the law's exact inversion at every sample, the extremes against the block's own
+    y_out, ext, p, v_tol = _one_step(x1_coeffs, [1e-10, 0.0, 0.0, 0.0])
+    exact = kernels.quasistatic_speeds(y_out[:, 0].copy(), y_out[:, 2].copy(), p)
+    v = y_out[:, 1] + 28e-6
+    assert np.all(np.isfinite(y_out))
+    # which path the step took: the straight line through the ends, at the middle sample
+    mid = (exact.size - 1) // 2
+    line = exact[0] + (exact[-1] - exact[0]) * mid / (exact.size - 1)
+    assert (abs(exact[mid] - line) <= v_tol) == straight
+    assert np.max(np.abs(v - exact)) <= 2 * v_tol
+    assert ext[1] == y_out[:, 2].max()
+    assert ext[0] <= np.min(np.abs(exact)) + 2 * v_tol
+    assert ext[0] >= np.min(np.abs(exact)) - 2 * v_tol
+
+
+def test_a_manifold_step_finds_a_depth_peak_inside_it():
+    # z rises and falls within the step (its quartic is not monotone): the largest depth is
+    # the largest sample, not an end's
+    y_out, ext, _, _ = _one_step([1e-9, 0.0, 0.0, 0.0], [4e-9, -4e-9, 0.0, 0.0])
+    z = y_out[:, 2]
+    assert z.argmax() not in (0, z.size - 1)
+    assert ext[1] == z.max()
+    # and without the speeds (the quasistatic tier): the same z, column 1 untouched
+    y2, ext2, _, _ = _one_step([1e-9, 0.0, 0.0, 0.0], [4e-9, -4e-9, 0.0, 0.0], c_v=-1)
+    assert np.array_equal(y2[:, 2], z) and ext2[1] == ext[1]
+    assert np.all(np.isnan(y2[:, 1]))
