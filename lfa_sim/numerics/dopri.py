@@ -16,15 +16,14 @@ import numpy as np
 from numba import njit
 
 from ..physics.material import is_set_valued
-from ..physics.parameters import I_VS
 from ..physics.systems import quasistatic_speed
 from .kernels import (
     MODE_AUTO,
     MODE_BACKWARD,
     MODE_FORWARD,
     MODE_STICK,
-    interpolated_speeds,
     inertia_time,
+    interpolated_speeds,
     quasistatic_rhs,
     slip_speed_signed,
     stick_margin,
@@ -181,16 +180,17 @@ def _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext):
 
 
 @jit
-def _pending_speeds(y_out, k0, k1, c_z, c_v, p, v_tol):
-    """The speeds of samples ``k0 .. k1 - 1`` from the x1 and z written there, by bisection
-    (:func:`~lfa_sim.numerics.kernels.interpolated_speeds`); returns their smallest ``|v|``."""
-    return interpolated_speeds(y_out[k0:k1, 0], y_out[k0:k1, c_z], y_out[k0:k1, c_v], p[I_VS], p, v_tol)
+def _pending_speeds(y_out, k0, k1, c_z, c_v, v_off, p, v_tol):
+    """The speeds ``v - v_off`` of samples ``k0 .. k1 - 1`` from the x1 and z written there, by
+    bisection (:func:`~lfa_sim.numerics.kernels.interpolated_speeds`); returns their smallest
+    ``|v|``."""
+    return interpolated_speeds(y_out[k0:k1, 0], y_out[k0:k1, c_z], y_out[k0:k1, c_v], v_off, p, v_tol)
 
 
 @jit
-def _write_step(y_out, k0, k1, th0, dth, y, C, c_z, c_v, p, v_tol, v_hint, ext):
-    """As :func:`_write_positions`, and the speeds relative to the drive, ``v - v_s``, to
-    column ``c_v``, in the same pass; ``ext[0]`` keeps the smallest ``|v|``.
+def _write_step(y_out, k0, k1, th0, dth, y, C, c_z, c_v, v_off, p, v_tol, v_hint, ext):
+    """As :func:`_write_positions`, and the speeds ``v - v_off`` (m/s) to column ``c_v``, in the
+    same pass; ``ext[0]`` keeps the smallest ``|v|``.
 
     The speeds are exact (the law's inverse, :func:`quasistatic_speed`) at the
     step's first, middle and last samples, and on the straight line between
@@ -213,9 +213,9 @@ def _write_step(y_out, k0, k1, th0, dth, y, C, c_z, c_v, p, v_tol, v_hint, ext):
         line = abs(v_m - (v_a + w * (v_b - v_a))) <= v_tol
     if not line:
         _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext)
-        ext[0] = min(ext[0], _pending_speeds(y_out, k0, k1, c_z, c_v, p, v_tol))
+        ext[0] = min(ext[0], _pending_speeds(y_out, k0, k1, c_z, c_v, v_off, p, v_tol))
         return v_b
-    vs = p[I_VS]
+    vs = v_off
     X = y_out[k0:k1, 0]
     Z = y_out[k0:k1, c_z]
     V = y_out[k0:k1, c_v]
@@ -238,7 +238,7 @@ FUSED_SPEEDS = 256
 @jit
 def dopri_integrate(
     y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, carry,
-    tau_switch, c_z, c_v, v_tol, ext,
+    tau_switch, c_z, c_v, v_off, v_tol, ext,
 ):  # fmt: skip
     """Advance the augmented quasistatic state from ``t0`` to ``t1``; returns a :data:`Result`.
 
@@ -249,7 +249,7 @@ def dopri_integrate(
 
     On the grid, x1 goes to column 0 of ``y_out`` and z to column ``c_z``;
     ``ext[1]`` keeps the largest z written.  With ``c_v >= 0`` the speed
-    relative to the drive, ``v - v_s``, goes to column ``c_v``: in the same
+    ``v - v_off`` (m/s) goes to column ``c_v`` (within ``v_tol``): in the same
     pass for a step of :data:`FUSED_SPEEDS` samples or more (see
     :func:`_write_step`), by one bisection over each run of shorter steps
     (:func:`_pending_speeds`); ``ext[0]`` keeps the smallest ``|v|``.
@@ -264,7 +264,6 @@ def dopri_integrate(
     err = np.empty(n)
     C = np.empty((4, 2))
     t = t0
-    vs = p[I_VS]
     v_hint = -1.0
     while k_out < y_out.shape[0] and (g0 + k_out) / srate <= t0:
         if (g0 + k_out) / srate == t0:
@@ -273,7 +272,7 @@ def dopri_integrate(
             ext[1] = max(ext[1], y[1])
             if c_v >= 0:
                 v_hint = quasistatic_speed(y[0], y[1], p, v_hint)
-                y_out[k_out, c_v] = v_hint - vs
+                y_out[k_out, c_v] = v_hint - v_off
                 ext[0] = min(ext[0], abs(v_hint))
         k_out += 1
     if mode == MODE_AUTO and is_set_valued(p):
@@ -359,9 +358,11 @@ def dopri_integrate(
                     k_pend = k_out
             else:
                 if k_pend >= 0:
-                    ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, p, v_tol))
+                    ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, v_off, p, v_tol))
                     k_pend = -1
-                v_hint = _write_step(y_out, k_out, k_end, th0, dth, y, C, c_z, c_v, p, v_tol, v_hint, ext)
+                v_hint = _write_step(
+                    y_out, k_out, k_end, th0, dth, y, C, c_z, c_v, v_off, p, v_tol, v_hint, ext
+                )
             k_out = k_end
         finite = True
         for i in range(n):
@@ -390,6 +391,6 @@ def dopri_integrate(
                 status = SWITCHED
                 break
     if k_pend >= 0:
-        ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, p, v_tol))
+        ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, v_off, p, v_tol))
     carry[CARRY_MODE] = mode
     return Result(status, h, k_out, t)

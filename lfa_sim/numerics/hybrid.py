@@ -81,13 +81,14 @@ def reduced_hybrid(
             phase = MANIFOLD
         else:
             carry[CARRY_MODE] = MODE_AUTO
-            # the manifold phase writes x1, its speeds and z into y_out's columns 0, 1 and 2
+            # the manifold phase writes x1, its speeds (x2 = v - v_s) and z into y_out's columns
+            # 0, 1 and 2
             # (given as y_out.shape[1] - 3 .. - 1, not as literals, so that dopri_integrate has
             # the quasistatic tier's signature and compiles once)
             c3 = y_out.shape[1]
             r = dopri_integrate(
                 yq[:YQ_H], t, t1, g0, srate, k_out, y_out, p, rtol, atol_q, atol_q.size, yq[YQ_H], hmax,
-                max_steps, stats, carry, tau_switch, c3 - 1, c3 - 2, SPEED_TOL * atol[1], ext,
+                max_steps, stats, carry, tau_switch, c3 - 1, c3 - 2, vs, SPEED_TOL * atol[1], ext,
             )  # fmt: skip
             status, k_out, t = r.status, r.k_out, r.t
             yq[YQ_H] = r.h

@@ -231,8 +231,9 @@ class Run:
         t_out /= self.sample_rate  # k / rate exactly, as the integrators' grid
         return t_out, y_out
 
-    def advance_states(self, n_samples: int, include_start=False) -> np.ndarray:
-        """As :meth:`advance`, the states only."""
+    def advance_states(self, n_samples: int, include_start=False, speeds=False) -> np.ndarray:
+        """As :meth:`advance`, the states only.  ``speeds``: the quasistatic tier's block has a
+        third column, its speeds (m/s), solved for in the same pass (as :meth:`speeds`)."""
         n_samples = int(n_samples)
         if n_samples < 0:
             raise ParameterError("n_samples", n_samples, "a whole number >= 0")
@@ -244,31 +245,33 @@ class Run:
         rate = self.sample_rate
         # column-major: each state's samples contiguous, so the integrators' output loops
         # vectorise and a column (Trajectory.lateral_force, ...) is one contiguous read
-        y_out = np.empty((last - first + 1, self.n), order="F")
+        qs_speeds = speeds and self.tier == kernels.QUASISTATIC
+        y_out = np.empty((last - first + 1, self.n + (1 if qs_speeds else 0)), order="F")
         t0 = self.samples / self.sample_rate
         t1 = last / self.sample_rate
         k_out = 0
         # (min |x_dot|, max z) over the block: the integrators keep it while writing
         ext = np.array([math.inf, -math.inf])
         scanned = False
-        if include_start:
+        if include_start and self.tier == kernels.QUASISTATIC:
+            k_out = 0  # DOPRI5 writes the start sample, its speed with it
+        elif include_start:
             y_out[0] = self.y[: self.n]
             k_out = 1
-            if self.tier != kernels.QUASISTATIC:
-                ext[0], ext[1] = abs(self.y[1] + self.k[I_VS]), self.y[2]
-            else:
-                ext[1] = self.y[1]
+            ext[0], ext[1] = abs(self.y[1] + self.k[I_VS]), self.y[2]
         tick = time.perf_counter()
-        if t1 > t0:
+        if self.tier == kernels.QUASISTATIC:
+            # x1 and z to columns 0 and 1, the speeds (if asked) to 2; called for an empty
+            # segment too, where it writes the start sample
+            r = dopri.dopri_integrate(
+                self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
+                self.h, max(t1 - t0, 0.0), self.max_steps, self.stats, self.carry, 0.0, 1,
+                2 if qs_speeds else -1, 0.0, self._speed_tol(), ext,
+            )  # fmt: skip
+            scanned = True
+        elif t1 > t0:
             hmax = t1 - t0
-            if self.tier == kernels.QUASISTATIC:
-                # x1 and z to columns 0 and 1; the speeds are solved for apart (Run.speeds)
-                r = dopri.dopri_integrate(
-                    self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.n,
-                    self.h, hmax, self.max_steps, self.stats, self.carry, 0.0, 1, -1, 0.0, ext,
-                )  # fmt: skip
-                scanned = True
-            elif self.hybrid:
+            if self.hybrid:
                 r = hybrid.reduced_hybrid(
                     self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol, self.h, hmax,
                     self.max_steps, self.stats, self.carry, hybrid.TAU_SWITCH, self.yq, ext,
@@ -285,6 +288,7 @@ class Run:
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats,
                 )  # fmt: skip
+        if self.tier == kernels.QUASISTATIC or t1 > t0:
             status, self.h, k_out = r.status, r.h, r.k_out
             if status != toolbox.OK or k_out != y_out.shape[0]:
                 raise SolverError(
@@ -301,12 +305,14 @@ class Run:
             self.slowest_speed = min(self.slowest_speed, float(ext[0]))
         return y_out
 
+    def _speed_tol(self) -> float:
+        return kernels.SPEED_TOL * self.rtol * self.speed_scale
+
     def speeds(self, x1, z):
         """The quasistatic tier's speeds (m/s) along ``(x1, z)``: exact wherever they change
         faster than 1e-3 of their tolerance allows a straight line (:func:`kernels.interpolated_speeds`)."""
         out = np.empty(np.size(x1))
-        tol = kernels.SPEED_TOL * self.rtol * self.speed_scale
-        kernels.interpolated_speeds(x1, z, out, 0.0, self.k, tol)
+        kernels.interpolated_speeds(x1, z, out, 0.0, self.k, self._speed_tol())
         return out
 
     def columns(self, y_out):
@@ -411,11 +417,11 @@ def _simulate_tier(p, normal_force, drive_speed, duration, o: RunOptions) -> Tra
     run = Run(p, normal_force, drive_speed, o)
     sample_rate = run.sample_rate
     n_out = int(math.floor(duration * sample_rate + 1e-9))
-    y_out = run.advance_states(n_out, include_start=True)
+    y_out = run.advance_states(n_out, include_start=True, speeds=True)
     speeds = None
     if run.tier == kernels.QUASISTATIC:
-        speeds = run.speeds(y_out[:, 0], y_out[:, 1])
-        run.slowest_speed = float(np.min(np.abs(speeds)))
+        speeds = y_out[:, 2]  # solved for with the states (advance_states)
+        y_out = y_out[:, :2]
     from ..schema import domain_warnings
 
     pl = run.plan

@@ -22,6 +22,22 @@ def test_interpolated_speeds_are_the_exact_inversion_within_their_tolerance(law)
     assert np.max(np.abs(fast - exact)) <= 2 * tol
 
 
+@pytest.mark.parametrize("law", ["bingham", "arctan"])
+def test_the_quasistatic_tiers_speeds_come_with_its_states(law):
+    # simulate's quasistatic run solves for its speeds while DOPRI5 writes the states: against
+    # the law's exact inversion at every sample (the start's included) and against Run.speeds
+    p = Parameters(law=law)
+    tr = simulate(p, 7.2e-3, 28e-6, 5.0, model="quasistatic", rtol=1e-6)
+    x1, z = np.ascontiguousarray(tr.spring_extension), np.ascontiguousarray(tr.penetration_depth)
+    r = Run(p, 7.2e-3, 28e-6, model="quasistatic", rtol=1e-6)
+    exact = kernels.quasistatic_speeds(x1, z, r.k)
+    tol = kernels.SPEED_TOL * r.rtol * r.speed_scale
+    assert x1.size == 50_001 and np.all(np.isfinite(tr.sliding_speed))
+    assert np.ptp(exact) > 1e3 * tol  # stick and slips
+    assert np.max(np.abs(tr.sliding_speed - exact)) <= 2 * tol
+    assert np.max(np.abs(tr.sliding_speed - r.speeds(x1, z))) <= 4 * tol
+
+
 def test_true_stick_on_the_reduced_tier_matches_a_tight_run():
     # the tip loads a soft spring for 20 s without slipping: the manifold phase's speeds are
     # interpolated; against a run at 1e-10 they agree to the run's own tolerance
@@ -60,7 +76,7 @@ def _one_step(x1_coeffs, z_coeffs, n=4001, c_v=1):
     ext = np.array([np.inf, -np.inf])
     v_tol = 1e-3 * 1e-6 * 28e-6
     if c_v >= 0:
-        _write_step(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, c_v, p, v_tol, -1.0, ext)
+        _write_step(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, c_v, 28e-6, p, v_tol, -1.0, ext)
     else:
         _write_positions(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, ext)
     return y_out, ext, p, v_tol
