@@ -33,16 +33,28 @@ def error_key(error: float) -> str:
     return f"{m}e{int(exponent)}"
 
 
-def output_floor(n_samples: int, repeats: int = 11) -> float:
-    """Seconds to allocate and write ``n_samples`` x 3 doubles: what returning the states on
-    the grid costs any method, the integration aside (median of ``repeats``)."""
+def output_floor_times(n_samples: int, repeats: int = 11) -> list[float]:
+    """``repeats`` times (s) to allocate and write ``n_samples`` x 3 doubles: what returning the
+    states on the grid costs any method, the integration aside."""
 
     def write():
         y = np.empty((n_samples, 3))
         y[:] = 0.0
         return y
 
-    return _median_time(write, repeats)[0]
+    times = []
+    out = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = write()
+        times.append(time.perf_counter() - t)
+    del out
+    return times
+
+
+def output_floor(n_samples: int, repeats: int = 11) -> float:
+    """The median of :func:`output_floor_times` (s)."""
+    return float(np.median(output_floor_times(n_samples, repeats)))
 
 
 def scenes(quick: bool):
@@ -206,6 +218,8 @@ def _speedups(runs, floor) -> dict:
             "speedup": (theirs / ours) if ours and theirs else None,
             # no method can beat scipy by more than this: it would still write the output
             "bound": (theirs / floor) if theirs else None,
+            # and how far lfa-sim is from that floor itself
+            "over_floor": (ours / floor) if ours else None,
         }
     return out
 
@@ -230,11 +244,13 @@ def run(quick=False, progress=print):
         y0 = initial_state(p, fn, vs, start=start)
         t_out = np.arange(int(round(dur * 1e4)) + 1) / 1e4
         ref = reference(p, fn, vs, dur, t_out, y0)
-        floors[name] = output_floor(t_out.size)
         sc = (name, p, fn, vs, dur, y0)
-        runs = _lfa_sim_runs(sc, ref, lfa_tols, reps, progress) + _scipy_runs(
-            sc, ref, t_out, sp_tols, quick, progress
-        )
+        # the floor just before and just after lfa-sim's runs, the median of both: a fresh block
+        # of output costs page faults or not as the allocator's state goes, and that drifts
+        floor_times = output_floor_times(t_out.size)
+        runs = _lfa_sim_runs(sc, ref, lfa_tols, reps, progress)
+        floors[name] = float(np.median(floor_times + output_floor_times(t_out.size)))
+        runs += _scipy_runs(sc, ref, t_out, sp_tols, quick, progress)
         rows += [{"scene": name, "method": m, "rtol": t, "error": e, "seconds": s} for m, t, e, s in runs]
         summary[name] = _speedups(runs, floors[name])
         progress(

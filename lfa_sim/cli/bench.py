@@ -100,6 +100,12 @@ def cmd_bench(args) -> int:
     floor = max(result["output_floor_s"].values())
     lines += [
         f"bound: scipy's time over {floor * 1e3:.2f} ms, the time to write the output alone",
+        "lfa-sim's time over that floor, at 1e-3: "
+        + ", ".join(
+            f"{name} {per['1e-3']['over_floor']:.1f}x"
+            for name, per in result["per_scene"].items()
+            if per["1e-3"]["over_floor"] is not None
+        ),
         "smallest speed-up over the scenes: " + summary(result["speedup_at_error"]),
         f"smallest where the bound leaves room for {result['target']:.0f}x: "
         + summary(result["speedup_at_error_where_reachable"]),

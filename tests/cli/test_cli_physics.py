@@ -141,6 +141,10 @@ def test_quick_bench_reports_speedups_at_the_three_errors():
                 assert v["speedup"] == pytest.approx(v["scipy_s"] / v["lfa_sim_s"], rel=1e-12)
             if v["scipy_s"] is not None:
                 assert v["bound"] == pytest.approx(v["scipy_s"] / out["output_floor_s"][scene], rel=1e-12)
+            if v["lfa_sim_s"] is not None:
+                assert v["over_floor"] == pytest.approx(
+                    v["lfa_sim_s"] / out["output_floor_s"][scene], rel=1e-12
+                )
     for k in keys:
         rows = [per[k] for per in out["per_scene"].values() if per[k]["speedup"] is not None]
         assert out["speedup_at_error"][k] == (min(v["speedup"] for v in rows) if rows else None)
