@@ -99,44 +99,11 @@ def _step(mode, t, y, f0, h, p, K, ynew, u):
         ynew[i] = u[i]  # stage 7 is evaluated at the fifth-order solution (FSAL)
 
 
-#: steps with fewer samples are written sample by sample (see :func:`_write_positions`)
+#: a step with fewer samples than this leaves its speeds to one bisection over the run of such
+#: steps (three exact speeds per step would cost more than the step's samples)
+FUSED_SPEEDS = 256
+#: steps with fewer samples are written sample by sample, without column views
 SHORT_STEP = 16
-
-
-@jit
-def _quartic_columns(X, Z, V, th0, dth, C, ya, yb, v0, dv, vs, with_v):
-    """``X[j]``, ``Z[j]``: the step's two quartics at ``theta = th0 + j dth``; with ``with_v``,
-    ``V[j] = v0 + j dv - vs``.  The columns are contiguous (``y_out`` is column-major), so
-    this loop vectorises: it is what a sample of a long stick costs."""
-    a0, a1, a2, a3 = C[0, 0], C[1, 0], C[2, 0], C[3, 0]
-    b0, b1, b2, b3 = C[0, 1], C[1, 1], C[2, 1], C[3, 1]
-    if with_v:
-        for j in range(X.size):
-            th = th0 + j * dth
-            X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
-            Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
-            V[j] = v0 + j * dv - vs
-    else:
-        for j in range(X.size):
-            th = th0 + j * dth
-            X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
-            Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
-
-
-@jit
-def _column_max(Z, m):
-    """``max(m, Z[:])``, in four independent lanes (a single running maximum is a chain)."""
-    m0 = m1 = m2 = m3 = m
-    n4 = Z.size // 4
-    for i in range(n4):
-        j = 4 * i
-        m0 = Z[j] if Z[j] > m0 else m0
-        m1 = Z[j + 1] if Z[j + 1] > m1 else m1
-        m2 = Z[j + 2] if Z[j + 2] > m2 else m2
-        m3 = Z[j + 3] if Z[j + 3] > m3 else m3
-    for j in range(4 * n4, Z.size):
-        m0 = Z[j] if Z[j] > m0 else m0
-    return max(max(m0, m1), max(m2, m3))
 
 
 @jit
@@ -145,94 +112,95 @@ def _quartic(y0, C, i, th):
 
 
 @jit
-def _largest_depth(Z, C, y1, th0, th1, zmax):
-    """``max(zmax, Z[:])`` for the samples ``Z`` of one step: at an end of the step's samples if
-    its quartic is monotone over them (its derivative cannot change sign on ``[0, th1]``), else
-    by a pass over them."""
-    b0, b1, b2, b3 = C[0, 1], C[1, 1], C[2, 1], C[3, 1]
-    T = max(abs(th0), abs(th1))
-    if 2.0 * abs(b1) * T + 3.0 * abs(b2) * T * T + 4.0 * abs(b3) * T * T * T < abs(b0):
-        return max(zmax, _quartic(y1, C, 1, th0), _quartic(y1, C, 1, th1))
-    return _column_max(Z, zmax)
-
-
-@jit
-def _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext):
-    """Write x1 (column 0) and z (column ``c_z``) at the samples ``k0 .. k1 - 1`` of one step
-    from its quartic (coefficients ``C``); ``ext[1]`` keeps the largest z.
-
-    A step of a few samples (most of them, where the solution moves) is written sample by
-    sample: the column views of a long step cost more than its samples there."""
-    if k1 - k0 < SHORT_STEP:
-        zmax = ext[1]
-        for k in range(k0, k1):
-            th = th0 + (k - k0) * dth
-            y_out[k, 0] = _quartic(y[0], C, 0, th)
-            zk = _quartic(y[1], C, 1, th)
-            y_out[k, c_z] = zk
-            zmax = max(zmax, zk)
-        ext[1] = zmax
-        return
-    X = y_out[k0:k1, 0]
-    Z = y_out[k0:k1, c_z]
-    _quartic_columns(X, Z, X, th0, dth, C, y[0], y[1], 0.0, 0.0, 0.0, False)
-    ext[1] = _largest_depth(Z, C, y[1], th0, th0 + (k1 - 1 - k0) * dth, ext[1])
-
-
-@jit
-def _pending_speeds(y_out, k0, k1, c_z, c_v, v_off, p, v_tol):
-    """The speeds ``v - v_off`` of samples ``k0 .. k1 - 1`` from the x1 and z written there, by
-    bisection (:func:`~lfa_sim.numerics.kernels.interpolated_speeds`); returns their smallest
-    ``|v|``."""
-    return interpolated_speeds(y_out[k0:k1, 0], y_out[k0:k1, c_z], y_out[k0:k1, c_v], v_off, p, v_tol)
-
-
-@jit
 def _write_step(y_out, k0, k1, th0, dth, y, C, c_z, c_v, v_off, p, v_tol, v_hint, ext):
-    """As :func:`_write_positions`, and the speeds ``v - v_off`` (m/s) to column ``c_v``, in the
-    same pass; ``ext[0]`` keeps the smallest ``|v|``.
+    """Write the samples ``k0 .. k1 - 1`` of one step from its quartic (coefficients ``C``):
+    x1 to column 0, z to column ``c_z`` and, with ``c_v >= 0``, the speeds ``v - v_off``
+    (m/s) to column ``c_v``.  ``ext`` keeps ``(min |v|, max z)``.  Returns the last speed
+    (m/s), the next step's warm start (``v_hint`` without speeds).
 
-    The speeds are exact (the law's inverse, :func:`quasistatic_speed`) at the
-    step's first, middle and last samples, and on the straight line between
-    its ends when the middle one is within ``v_tol`` (m/s) of it; else the
-    step's speeds are bisected as
-    :func:`~lfa_sim.numerics.kernels.interpolated_speeds` does.  Returns the
-    last speed (m/s), the next step's warm start.
+    The columns are contiguous (``y_out`` is column-major), so a long step's loop
+    vectorises: it is what a sample of a long stick costs.  The speeds are exact
+    (the law's inverse, :func:`quasistatic_speed`) at the step's first, middle
+    and last samples, and on the straight line between its ends when the middle
+    one is within ``v_tol`` of it, in the same pass; else the step's speeds are
+    bisected (:func:`~lfa_sim.numerics.kernels.interpolated_speeds`).  The
+    largest z is at an end of the samples when the quartic is monotone over
+    them (its derivative cannot change sign on ``[0, th1]``), else a pass over
+    them finds it.
     """
     last = k1 - 1
     th1 = th0 + (last - k0) * dth
+    ya, yb = y[0], y[1]
+    a0, a1, a2, a3 = C[0, 0], C[1, 0], C[2, 0], C[3, 0]
+    b0, b1, b2, b3 = C[0, 1], C[1, 1], C[2, 1], C[3, 1]
+    line = False
+    v_a = v_b = v_m = v_hint
     mid = (k0 + last) // 2
-    v_a = quasistatic_speed(_quartic(y[0], C, 0, th0), _quartic(y[1], C, 1, th0), p, v_hint)
-    v_b = quasistatic_speed(_quartic(y[0], C, 0, th1), _quartic(y[1], C, 1, th1), p, v_a)
-    v_m = v_a
-    line = True
-    if last - k0 >= 2:
-        th = th0 + (mid - k0) * dth
-        v_m = quasistatic_speed(_quartic(y[0], C, 0, th), _quartic(y[1], C, 1, th), p, v_a)
-        w = (mid - k0) / (last - k0)
-        line = abs(v_m - (v_a + w * (v_b - v_a))) <= v_tol
-    if not line:
-        _write_positions(y_out, k0, k1, th0, dth, y, C, c_z, ext)
-        ext[0] = min(ext[0], _pending_speeds(y_out, k0, k1, c_z, c_v, v_off, p, v_tol))
-        return v_b
-    vs = v_off
-    X = y_out[k0:k1, 0]
-    Z = y_out[k0:k1, c_z]
-    V = y_out[k0:k1, c_v]
-    _quartic_columns(X, Z, V, th0, dth, C, y[0], y[1], v_a, (v_b - v_a) / max(last - k0, 1), vs, True)
-    ext[1] = _largest_depth(Z, C, y[1], th0, th1, ext[1])
-    V[mid - k0] = v_m - vs
-    V[last - k0] = v_b - vs
-    vmin = min(abs(v_a), abs(v_b), abs(v_m))
-    if not (v_a * v_m > 0.0 and v_m * v_b > 0.0):
-        vmin = 0.0  # the line crosses zero
+    if c_v >= 0:
+        v_a = quasistatic_speed(_quartic(ya, C, 0, th0), _quartic(yb, C, 1, th0), p, v_hint)
+        v_b = quasistatic_speed(_quartic(ya, C, 0, th1), _quartic(yb, C, 1, th1), p, v_a)
+        v_m = v_a
+        line = True
+        if last - k0 >= 2:
+            th = th0 + (mid - k0) * dth
+            v_m = quasistatic_speed(_quartic(ya, C, 0, th), _quartic(yb, C, 1, th), p, v_a)
+            w = (mid - k0) / (last - k0)
+            line = abs(v_m - (v_a + w * (v_b - v_a))) <= v_tol
+    dv = (v_b - v_a) / max(last - k0, 1)
+    zmax = ext[1]
+    if k1 - k0 < SHORT_STEP:
+        for k in range(k0, k1):
+            th = th0 + (k - k0) * dth
+            y_out[k, 0] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+            zk = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+            y_out[k, c_z] = zk
+            zmax = max(zmax, zk)
+            if line:
+                y_out[k, c_v] = v_a + (k - k0) * dv - v_off
+    else:
+        X = y_out[k0:k1, 0]
+        Z = y_out[k0:k1, c_z]
+        if line:
+            V = y_out[k0:k1, c_v]
+            for j in range(X.size):
+                th = th0 + j * dth
+                X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+                Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+                V[j] = v_a + j * dv - v_off
+        else:
+            for j in range(X.size):
+                th = th0 + j * dth
+                X[j] = ya + th * (a0 + th * (a1 + th * (a2 + th * a3)))
+                Z[j] = yb + th * (b0 + th * (b1 + th * (b2 + th * b3)))
+        T = max(abs(th0), abs(th1))
+        if 2.0 * abs(b1) * T + 3.0 * abs(b2) * T * T + 4.0 * abs(b3) * T * T * T < abs(b0):
+            zmax = max(zmax, Z[0], Z[Z.size - 1])
+        else:
+            # four independent running maxima (a single one is a chain)
+            m0 = m1 = m2 = m3 = zmax
+            n4 = Z.size // 4
+            for i in range(n4):
+                j = 4 * i
+                m0 = Z[j] if Z[j] > m0 else m0
+                m1 = Z[j + 1] if Z[j + 1] > m1 else m1
+                m2 = Z[j + 2] if Z[j + 2] > m2 else m2
+                m3 = Z[j + 3] if Z[j + 3] > m3 else m3
+            for j in range(4 * n4, Z.size):
+                m0 = Z[j] if Z[j] > m0 else m0
+            zmax = max(max(m0, m1), max(m2, m3))
+    ext[1] = zmax
+    if c_v < 0:
+        return v_hint
+    if line:
+        y_out[mid, c_v] = v_m - v_off
+        y_out[last, c_v] = v_b - v_off
+        vmin = min(abs(v_a), abs(v_b), abs(v_m))
+        if not (v_a * v_m > 0.0 and v_m * v_b > 0.0):
+            vmin = 0.0  # the line crosses zero
+    else:
+        vmin = interpolated_speeds(y_out[k0:k1, 0], y_out[k0:k1, c_z], y_out[k0:k1, c_v], v_off, p, v_tol)
     ext[0] = min(ext[0], vmin)
     return v_b
-
-
-#: a step with fewer samples than this leaves its speeds to one bisection over the run of such
-#: steps (three exact speeds per step would cost more than the step's samples)
-FUSED_SPEEDS = 256
 
 
 @jit
@@ -251,8 +219,8 @@ def dopri_integrate(
     ``ext[1]`` keeps the largest z written.  With ``c_v >= 0`` the speed
     ``v - v_off`` (m/s) goes to column ``c_v`` (within ``v_tol``): in the same
     pass for a step of :data:`FUSED_SPEEDS` samples or more (see
-    :func:`_write_step`), by one bisection over each run of shorter steps
-    (:func:`_pending_speeds`); ``ext[0]`` keeps the smallest ``|v|``.
+    :func:`_write_step`), by one bisection over each run of shorter steps;
+    ``ext[0]`` keeps the smallest ``|v|``.
     """
     mode = carry[CARRY_MODE]
     n = y.size
@@ -350,19 +318,25 @@ def dopri_integrate(
                     C[j, i] = h_used * acc
             th0 = ((g0 + k_out) / srate - t) / h_used
             dth = 1.0 / (srate * h_used)
-            if c_v < 0:
-                _write_positions(y_out, k_out, k_end, th0, dth, y, C, c_z, ext)
-            elif k_end - k_out < FUSED_SPEEDS:
-                _write_positions(y_out, k_out, k_end, th0, dth, y, C, c_z, ext)
+            # a short step's speeds wait for one bisection over the run of short steps
+            c_now = c_v if k_end - k_out >= FUSED_SPEEDS else -1
+            if c_v >= 0 and c_now < 0:
                 if k_pend < 0:
                     k_pend = k_out
-            else:
-                if k_pend >= 0:
-                    ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, v_off, p, v_tol))
-                    k_pend = -1
-                v_hint = _write_step(
-                    y_out, k_out, k_end, th0, dth, y, C, c_z, c_v, v_off, p, v_tol, v_hint, ext
+            elif k_pend >= 0:
+                vmin = interpolated_speeds(
+                    y_out[k_pend:k_out, 0],
+                    y_out[k_pend:k_out, c_z],
+                    y_out[k_pend:k_out, c_v],
+                    v_off,
+                    p,
+                    v_tol,
                 )
+                ext[0] = min(ext[0], vmin)
+                k_pend = -1
+            v_hint = _write_step(
+                y_out, k_out, k_end, th0, dth, y, C, c_z, c_now, v_off, p, v_tol, v_hint, ext
+            )
             k_out = k_end
         finite = True
         for i in range(n):
@@ -391,6 +365,9 @@ def dopri_integrate(
                 status = SWITCHED
                 break
     if k_pend >= 0:
-        ext[0] = min(ext[0], _pending_speeds(y_out, k_pend, k_out, c_z, c_v, v_off, p, v_tol))
+        vmin = interpolated_speeds(
+            y_out[k_pend:k_out, 0], y_out[k_pend:k_out, c_z], y_out[k_pend:k_out, c_v], v_off, p, v_tol
+        )
+        ext[0] = min(ext[0], vmin)
     carry[CARRY_MODE] = mode
     return Result(status, h, k_out, t)

@@ -65,7 +65,7 @@ def test_radau_rejects_fewer_steps_at_loose_tolerance():
 def _one_step(x1_coeffs, z_coeffs, n=4001, c_v=1):
     """One DOPRI5 step's samples written by ``_write_step`` into a fresh column-major block:
     ``(block, ext, p, v_tol)`` at fig6's operating point."""
-    from lfa_sim.numerics.dopri import _write_positions, _write_step
+    from lfa_sim.numerics.dopri import _write_step
     from lfa_sim.physics import material
     from lfa_sim.physics.parameters import kernel_vector
 
@@ -75,10 +75,7 @@ def _one_step(x1_coeffs, z_coeffs, n=4001, c_v=1):
     y = np.array([-2e-6, 3e-7, 0.0, 0.0])  # x1 (m), z (m): stuck (v about 6e-12 m/s)
     ext = np.array([np.inf, -np.inf])
     v_tol = 1e-3 * 1e-6 * 28e-6
-    if c_v >= 0:
-        _write_step(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, c_v, 28e-6, p, v_tol, -1.0, ext)
-    else:
-        _write_positions(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, ext)
+    _write_step(y_out, 0, n, 0.0, 1.0 / (n - 1), y, C, 2, c_v, 28e-6, p, v_tol, -1.0, ext)
     return y_out, ext, p, v_tol
 
 
