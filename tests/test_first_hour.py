@@ -1,6 +1,7 @@
 """A new user's first hour, offline: the regime judged on the sliding part, --set keys that all
 work, bounded durations with one-line errors, the first compile announced, the project's files."""
 
+import json
 import os
 import pathlib
 import subprocess
@@ -158,6 +159,52 @@ def test_the_first_compile_is_announced_and_a_warm_cache_is_not(tmp_path, monkey
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     text = compile_notice("tick loop")
     assert text and "compiling" in text and "s" in text
+
+
+_COMPILED_HERE = """
+import json, sys
+from numba.core import event
+from lfa_sim.cli import main
+with event.install_recorder("numba:compile") as rec:
+    try:
+        main(sys.argv[1:])
+    except SystemExit:
+        pass
+print(json.dumps(sorted({ev.data["dispatcher"].py_func.__name__ for _, ev in rec.buffer})), file=sys.stderr)
+"""
+
+
+def test_a_cold_simulate_compiles_the_reduced_tier_in_a_second_process(tmp_path):
+    # the default scene's simulate runs the quasistatic candidate and a reduced run: on an empty
+    # cache this process compiles DOPRI5 while a second one compiles the hybrid and its Radau,
+    # which this process then loads; the numbers are those of a warm run
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "kernels")}
+    args = [sys.executable, "-c", _COMPILED_HERE, "simulate", "--duration", "0.5", "--json"]
+    cold = subprocess.run(args, capture_output=True, text=True, env=env)
+    assert cold.returncode == 0, cold.stderr
+    assert "compiling the integrators" in cold.stderr and "second process" in cold.stderr
+    compiled = set(json.loads(cold.stderr.strip().splitlines()[-1]))
+    assert "dopri_integrate" in compiled
+    assert not compiled & {"reduced_hybrid", "radau_integrate"}
+    warm = subprocess.run(args, capture_output=True, text=True, env=env)
+    assert warm.returncode == 0 and "compiling" not in warm.stderr
+    assert json.loads(warm.stderr.strip().splitlines()[-1]) == []  # all loaded
+    a, b = json.loads(cold.stdout), json.loads(warm.stdout)
+    assert a["model"] == b["model"]
+    assert a["solver"] == b["solver"] and a["lateral_force_max_N"] == b["lateral_force_max_N"]
+
+
+def test_no_second_process_where_it_would_not_help(tmp_path, monkeypatch):
+    from lfa_sim.cli.trajectory import _compile_aside
+    from lfa_sim.physics.parameters import Parameters
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # an empty cache
+    opts = dict(model="auto", error_target=1e-4, sample_rate=1e4)
+    p = Parameters()
+    assert _compile_aside(p, 7.2e-3, 28e-6, 20.0, {**opts, "model": "reduced"}) is None  # one tier
+    assert _compile_aside(p, 7.2e-3, 200e-6, 20.0, opts) is None  # stable sliding: one tier
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert _compile_aside(p, 7.2e-3, 28e-6, 20.0, opts) is None  # one core: no overlap
 
 
 def test_the_project_is_whole_in_itself():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import time
 
 from .. import schema
@@ -63,6 +64,48 @@ def cmd_explain(args) -> int:
     return 0
 
 
+def _compile_aside(p, fn, vs, duration, opts):
+    """On a cold kernel cache, a second process compiling the reduced tier's integrators (the
+    hybrid and its Radau) while this one compiles DOPRI5; None where that would not help.
+
+    ``model="auto"`` where steady sliding is unstable runs both tiers (the quasistatic
+    candidate, then a reduced run to measure it against): their compiles take about 5 s and
+    7 s, one after the other.  In two processes they overlap, and the reduced tier's is loaded
+    from the cache when this process needs it.  Only with two cores or more, and only when
+    neither is compiled yet."""
+    import sys
+
+    from .. import _cache
+    from ..trajectory import plan
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def cached(f, fn_name):
+        return _cache.is_compiled(os.path.join(root, f), fn_name)
+
+    if opts["model"] != "auto" or (os.cpu_count() or 1) < 2:
+        return None
+    if cached("numerics/dopri.py", "dopri_integrate") or cached("numerics/hybrid.py", "reduced_hybrid"):
+        return None
+    pl = plan(p, fn, vs, duration, opts["error_target"], "auto", opts["sample_rate"])
+    if pl.model == "quasistatic" or pl.stable:
+        return None  # one tier
+    code = (
+        "from lfa_sim.physics.parameters import Parameters\n"
+        "from lfa_sim.trajectory import simulate\n"
+        "simulate(Parameters(), 7.2e-3, 28e-6, 0.001, model='reduced')\n"
+    )
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+    except OSError:
+        return None
+    print("lfa-sim: (the reduced tier's in a second process, alongside)", file=sys.stderr, flush=True)
+    return proc
+
+
 def cmd_simulate(args) -> int:
     from ..trajectory import analyse, simulate
 
@@ -80,12 +123,25 @@ def cmd_simulate(args) -> int:
         if ext not in (".h5", ".hdf5", ".csv", ".png"):
             raise ParameterError("--out", args.out, "a file name ending in .h5, .csv or .png")
     opts = dict(model=args.model, sample_rate=rate, rtol=rtol, error_target=target, start=args.start)
-    announce_compile("integrators")
+    aside = _compile_aside(p, fn, vs, duration, opts) if announce_compile("integrators") else None
     # a short run through the same kernels compiles what they need (each tier's integrator is
     # compiled apart, on its first use), so that the time reported for the solve below is the
     # solve's; warm, it takes milliseconds
     tick = time.perf_counter()
-    simulate(p, fn, vs, min(duration, max(0.01, 2.0 / rate)), **opts)
+    short = min(duration, max(0.01, 2.0 / rate))
+    try:
+        if aside is not None:
+            # DOPRI5 here while the other process compiles the reduced tier; then load it
+            simulate(p, fn, vs, short, **{**opts, "model": "quasistatic"})
+            try:
+                aside.wait(timeout=600)
+            except subprocess.TimeoutExpired:
+                pass  # compile it here, as without the second process
+        simulate(p, fn, vs, short, **opts)
+    finally:
+        if aside is not None and aside.poll() is None:
+            aside.kill()
+            aside.wait()
     compile_s = time.perf_counter() - tick
     compile_s = compile_s if compile_s > 0.5 else 0.0
     tr = simulate(p, fn, vs, duration, **opts)
