@@ -82,9 +82,8 @@ def reduced_hybrid(
         else:
             carry[CARRY_MODE] = MODE_AUTO
             # the manifold phase writes x1, its speeds (x2 = v - v_s) and z into y_out's columns
-            # 0, 1 and 2
-            # (given as y_out.shape[1] - 3 .. - 1, not as literals, so that dopri_integrate has
-            # the quasistatic tier's signature and compiles once)
+            # 0, 1 and 2; the columns are given from y_out's width, not as literals, so that
+            # dopri_integrate has the quasistatic tier's signature and compiles once
             c3 = y_out.shape[1]
             r = dopri_integrate(
                 yq[:YQ_H], t, t1, g0, srate, k_out, y_out, p, rtol, atol_q, atol_q.size, yq[YQ_H], hmax,
