@@ -102,7 +102,11 @@ def _compile_aside(p, fn, vs, duration, opts):
         )  # fmt: skip
     except OSError:
         return None
-    print("lfa-sim: (the reduced tier's in a second process, alongside)", file=sys.stderr, flush=True)
+    print(
+        "lfa-sim: the reduced tier's integrators compile in a second process meanwhile",
+        file=sys.stderr,
+        flush=True,
+    )
     return proc
 
 
