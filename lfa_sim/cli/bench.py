@@ -3,8 +3,21 @@
 
 from __future__ import annotations
 
-from ..bench.machine import describe, environment
 from .common import Parser, add_json, emit, log_for, positive
+
+
+def environment() -> dict:
+    """The versions and the machine (:func:`lfa_sim.bench.machine.environment`); the bench
+    package is imported only by a bench command, not by every command's start."""
+    from ..bench.machine import environment as env
+
+    return env()
+
+
+def describe(env: dict) -> str:
+    from ..bench.machine import describe as text
+
+    return text(env)
 
 
 def cmd_bench_realtime(args) -> int:
