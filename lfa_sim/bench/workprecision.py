@@ -42,14 +42,7 @@ def output_floor_times(n_samples: int, repeats: int = 11) -> list[float]:
         y[:] = 0.0
         return y
 
-    times = []
-    out = None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = write()
-        times.append(time.perf_counter() - t)
-    del out
-    return times
+    return _times(write, repeats)[0]
 
 
 def output_floor(n_samples: int, repeats: int = 11) -> float:
@@ -140,13 +133,19 @@ def error_of(fl, z, ref):
     return float(max(e1, e2))
 
 
-def _median_time(fn, repeats):
+def _times(fn, repeats):
+    """``(times, out)``: the wall time (s) of each of ``repeats`` calls of ``fn``, and its last result."""
     times = []
     out = None
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+    return times, out
+
+
+def _median_time(fn, repeats):
+    times, out = _times(fn, repeats)
     return float(np.median(times)), out
 
 

@@ -127,15 +127,21 @@ COMPILES = {
 COMPILE_TIME = {"tick loop": "5-20 s", "integrators": "10-40 s"}
 
 
-def compile_notice(what: str) -> str | None:
-    """The notice to print before ``what`` (a key of :data:`COMPILES`) compiles, or None when the
-    cache holds it already."""
+def is_cached(module: str, function: str) -> bool:
+    """Whether the kernel cache holds ``function`` of ``module`` (a path in the package, as in
+    :data:`COMPILES`)."""
     import os
 
     from .. import _cache
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    if all(_cache.is_compiled(os.path.join(root, f), fn) for f, fn in COMPILES[what]):
+    return _cache.is_compiled(os.path.join(root, module), function)
+
+
+def compile_notice(what: str) -> str | None:
+    """The notice to print before ``what`` (a key of :data:`COMPILES`) compiles, or None when the
+    cache holds it already."""
+    if all(is_cached(f, fn) for f, fn in COMPILES[what]):
         return None
     return (
         f"lfa-sim: compiling the {what} (the first run on this machine and version only, "
@@ -165,6 +171,7 @@ def progress_bar(total: float, enabled: bool, unit: str = "s", desc: str = "simu
 __all__ = [
     "announce_compile",
     "compile_notice",
+    "is_cached",
     "EXIT_USAGE",
     "Parser",
     "emit",

@@ -9,7 +9,7 @@ import time
 from .. import schema
 from ..errors import ParameterError
 from ..writers import write_trace
-from .common import add_model_set, announce_compile, emit, model_params, operating_help, positive
+from .common import add_model_set, announce_compile, emit, is_cached, model_params, operating_help, positive
 
 
 def _operating_point(args):
@@ -75,17 +75,11 @@ def _compile_aside(p, fn, vs, duration, opts):
     neither is compiled yet."""
     import sys
 
-    from .. import _cache
     from ..trajectory import plan
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-    def cached(f, fn_name):
-        return _cache.is_compiled(os.path.join(root, f), fn_name)
 
     if opts["model"] != "auto" or (os.cpu_count() or 1) < 2:
         return None
-    if cached("numerics/dopri.py", "dopri_integrate") or cached("numerics/hybrid.py", "reduced_hybrid"):
+    if is_cached("numerics/dopri.py", "dopri_integrate") or is_cached("numerics/hybrid.py", "reduced_hybrid"):
         return None
     pl = plan(p, fn, vs, duration, opts["error_target"], "auto", opts["sample_rate"])
     if pl.model == "quasistatic" or pl.stable:
