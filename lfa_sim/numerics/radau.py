@@ -32,7 +32,7 @@ from numba import literally, njit
 
 from ..physics.parameters import I_VS
 from ..physics.systems import quasistatic_speed
-from .kernels import inertia_time, jac_of, rhs_of
+from .kernels import FULL, REDUCED, RS_INERTIAL, RS_QUASISTATIC, inertia_time, jac_of, rhs_of
 from .tableaus import RADAU_A, RADAU_ALPHA, RADAU_BETA, RADAU_C, RADAU_E, RADAU_MU, RADAU_P, RADAU_T, RADAU_TI
 from .toolbox import (
     MAX_STEPS,
@@ -72,7 +72,7 @@ DYTH_GIVE_UP = 30.0
 jit = njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
-__all__ = ["radau_integrate", "N_STATS", "MAX_STEPS", "STEP_TOO_SMALL", "SINGULAR"]
+__all__ = ["radau_integrate", "radau_run", "N_STATS", "MAX_STEPS", "STEP_TOO_SMALL", "SINGULAR"]
 
 
 @jit
@@ -396,3 +396,72 @@ def radau_integrate(
         if tau_switch > 0.0 and _on_manifold(y, p, tau_switch):
             return Result(SWITCHED, h, k_out, t)
     return Result(OK, h, k_out, t)
+
+
+# Entries for Python, one per tier that Python runs on Radau.  radau_integrate asks for its tier
+# as a constant (literally), so a call from Python with an int compiled it again on every call,
+# and its cache, keyed by the int, never matched; each entry passes its tier as a constant.
+
+
+@jit
+def _radau_full(y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext):
+    return radau_integrate(
+        FULL, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+    )
+
+
+@jit
+def _radau_reduced(y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext):
+    return radau_integrate(
+        REDUCED, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+    )
+
+
+@jit
+def _radau_rs_quasistatic(
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+):
+    return radau_integrate(
+        RS_QUASISTATIC,
+        y,
+        t0,
+        t1,
+        g0,
+        srate,
+        k_out,
+        y_out,
+        p,
+        rtol,
+        atol,
+        n_ctrl,
+        h,
+        hmax,
+        max_steps,
+        stats,
+        ext,
+    )
+
+
+@jit
+def _radau_rs_inertial(
+    y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+):
+    return radau_integrate(
+        RS_INERTIAL, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+    )
+
+
+_ENTRIES = {
+    FULL: _radau_full, REDUCED: _radau_reduced, RS_QUASISTATIC: _radau_rs_quasistatic,
+    RS_INERTIAL: _radau_rs_inertial,
+}  # fmt: skip
+
+
+def radau_run(
+    tier, y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+):
+    """:func:`radau_integrate` from Python: the compiled entry of ``tier`` (compiled once, and
+    loaded from the cache after)."""
+    return _ENTRIES[tier](
+        y, t0, t1, g0, srate, k_out, y_out, p, rtol, atol, n_ctrl, h, hmax, max_steps, stats, ext
+    )

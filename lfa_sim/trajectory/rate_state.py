@@ -159,7 +159,7 @@ def velocity_steps(
         while t < t_end:
             t_next = min(t_end, (k_out + CHUNK) / srate) if k_out + CHUNK < n_samples else t_end
             k_before = k_out
-            r = radau.radau_integrate(
+            r = radau.radau_run(
                 tier, y, t, t_next, 0.0, srate, k_out, y_out, p, rtol, atol, n, h, t_next - t,
                 10_000_000, stats, ext,
             )  # fmt: skip

@@ -278,7 +278,7 @@ class Run:
                 )  # fmt: skip
                 scanned = True
             elif self.method == "radau":
-                r = radau.radau_integrate(
+                r = radau.radau_run(
                     self.tier, self.y, t0, t1, g0, rate, k_out, y_out, self.k, self.rtol, self.atol,
                     self.n, self.h, hmax, self.max_steps, self.stats, ext,
                 )  # fmt: skip

@@ -182,3 +182,25 @@ def test_radau_error_tracks_the_tolerance():
         errs.append(np.max(np.abs(tr.lateral_force + p.k_l * ref[0])) / np.ptp(p.k_l * ref[0]))
     assert errs[0] > 10 * errs[1] > 100 * errs[2]
     assert errs[2] < 1e-7
+
+
+def test_radau_from_python_compiles_once():
+    # radau_integrate takes its tier as a constant: called from Python with an int it compiled
+    # again on every call; the per-tier entries compile once (and load from the cache after)
+    from numba.core import event
+
+    from lfa_sim.trajectory.rate_state import LoadPoint, velocity_steps
+
+    p = Parameters()
+    rs = Parameters(law="aging", mu0=0.6, a=0.005, b=0.01, d_c=1e-5, v_ref=1e-6)
+    load = LoadPoint((1e-6, 1e-5), (0.0, 1.0), 2.0, 100.0)
+
+    def runs():
+        simulate(p, 7.2e-3, 28e-6, 0.01, model="full")
+        velocity_steps(rs, 1.0, 1e3, load, "quasistatic", 1e-8)
+        velocity_steps(rs, 1.0, 1e3, load, "inertial", 1e-8)
+
+    runs()
+    with event.install_recorder("numba:compile") as rec:
+        runs()
+    assert [ev.data["dispatcher"].py_func.__name__ for _, ev in rec.buffer if ev.is_start] == []
