@@ -66,7 +66,7 @@ class FeedbackLoop:
 @kernel
 def pi_step(state, error, cp, dt):
     """One controller update; returns ``(command (m), limited)``."""
-    integ = state[C_INTEGRAL] + error * dt / cp[LOOP_TI]
+    integ = state[C_INTEGRAL] + error * (dt / cp[LOOP_TI])  # the constants' quotient off the error's path
     out = cp[LOOP_GAIN] * (error + integ)
     limited = False
     if out > cp[LOOP_HIGH]:

@@ -97,7 +97,7 @@ def adc(v, bits, full_range):
     """``(code_voltage, over_range)``: ``v`` quantised to the ADC's steps (V)."""
     n = 2.0**bits
     lsb = 2.0 * full_range / n
-    code = math.floor(v / lsb + 0.5)
+    code = math.floor(v * (n / (2.0 * full_range)) + 0.5)  # times the constants' quotient
     over = False
     if code > n / 2 - 1:
         code = n / 2 - 1

@@ -68,7 +68,8 @@ def stress(v, p):
     visc = p[I_ETA] / p[I_L]
     law = p[I_LAW]
     if law == ARCTAN:
-        return (2.0 / math.pi) * sigma0 * math.atan(0.5 * math.pi * v / p[I_VC]) + visc * v
+        # the constants' quotients off the state's path: v times them, not v over them
+        return (2.0 / math.pi) * sigma0 * math.atan(v * (0.5 * math.pi / p[I_VC])) + visc * v
     if law == BINGHAM:
         if v > 0.0:
             return sigma0 + visc * v

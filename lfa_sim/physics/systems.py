@@ -132,8 +132,9 @@ def depth_rate_at(v, z, fn, p):
     if z <= 0.0:
         return 0.0
     z = max(z, Z_FLOOR)
-    plastic = (p[I_L] / p[I_ETA]) * (fn / (2.0 * math.pi * p[I_R] * z) - p[I_SIGMA0])
-    return -abs(v) * (1.0 - p[I_Z0] / z) + plastic
+    iz = 1.0 / z  # one quotient on the state's path, not two
+    plastic = (p[I_L] / p[I_ETA]) * (fn * (1.0 / (2.0 * math.pi * p[I_R])) * iz - p[I_SIGMA0])
+    return -abs(v) * (1.0 - p[I_Z0] * iz) + plastic
 
 
 @kernel
@@ -277,7 +278,7 @@ def sprung_rates(t, x1, x2, z, p):
     v = x2 + p[I_VS]
     fn, fl = sprung_forces(t, x1, z, p)
     ff = stress(v, p) * friction_area_k(z, p)
-    return x2, (fl - ff) / p[I_M], depth_rate_at(v, z, fn, p), fn, fl, ff
+    return x2, (fl - ff) * (1.0 / p[I_M]), depth_rate_at(v, z, fn, p), fn, fl, ff
 
 
 @kernel_inline
