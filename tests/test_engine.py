@@ -43,7 +43,11 @@ def test_fig6_stick_slip_with_its_normal_displacements(fig6_run):
     rising = rate > 0
     slipping = rate < 0.5 * rate.min()
     assert np.mean(z[rising]) > np.mean(z[slipping]) + 2e-7
-    assert rising[np.argmax(measure.smooth(z, 10))]  # the deepest point is reached while F_l rises
+    # the deepest point is reached in the stick, F_l well up its swing, not in a slip: there
+    # F_l creeps over a plateau (its rate within the noise of 0), so which side of zero the
+    # rate is at the top of the depth is the noise's (9 of 12 seeds "rising", either build)
+    top = np.argmax(measure.smooth(z, 10))
+    assert not slipping[top] and s[top] > s.min() + 0.4 * (s.max() - s.min())
     # F_l against z: one limit cycle (Fig. 6c): every cycle peaks at the same F_l and depth
     s100, z100 = measure.smooth(fl, 100), measure.smooth(z, 100)
     mid = 0.5 * (s100.max() + s100.min())
@@ -139,6 +143,32 @@ def test_head_noise_sets_the_resolution():
     assert 8e-9 < np.std(lat2 - lat2.mean()) < 15e-9  # the paper's 10 nm
 
 
+def test_the_tick_loop_draws_the_noise_kernels_stream():
+    """The heads' noise drawn inside the tick loop is :func:`noise_block`'s from the same seed,
+    sample by sample in its order (lateral, then normal): while the tip approaches, the lateral
+    head sees a zero deflection, so its channel is the ADC's reading of that noise alone."""
+    from lfa_sim.engine.layout import FLAG_NO_CONTACT
+    from lfa_sim.instrument.daq import DQ_BITS, DQ_RANGE, adc
+    from lfa_sim.instrument.heads import HEAD_OFFSET, HEAD_S, HV_TRUE_LATERAL, noise_block
+
+    sc = scenes.load("fig6")
+    eng = sc.engine()
+    hv, dq = eng._c.hv, eng._c.dq
+    assert hv[HV_TRUE_LATERAL + HEAD_OFFSET] == 0.0  # the S-curve and its filter stay at 0
+    n = 2000
+    d = eng.advance(n).data
+    free = (d["flags"].astype(int) & FLAG_NO_CONTACT) != 0
+    n = int(np.argmin(free))  # the samples before the landing
+    assert n > 100 and np.all(free[:n])
+    z = sc.engine()._noise
+    drawn = np.empty((n, 2))
+    noise_block(z.rng, z.nz, z.ns, z.rows, drawn)
+    s_l = hv[HV_TRUE_LATERAL + HEAD_S]
+    expected = [adc(s_l * x, dq[DQ_BITS], dq[DQ_RANGE])[0] for x in drawn[:, 0]]
+    np.testing.assert_array_equal(d["lateral_head"][:n], expected)
+    assert np.std(drawn[:, 0]) == pytest.approx(10e-9, rel=0.1)  # and it is the scene's noise
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_calibration_recovers_the_true_constants(seed):
     nom = Instrument()
@@ -181,7 +211,8 @@ def test_the_tick_breakdown_accounts_for_every_period():
     assert mean == pytest.approx(whole["steps_per_sample"])
     assert stick["steps_per_sample"] >= 1.0 and slip["steps_per_sample"] > stick["steps_per_sample"]
     assert bd["in_contact_throughout"]
-    assert 0.0 < bd["contact_ns_per_tick"] and bd["noise_ns_per_tick"] > 0.0
+    assert 0.0 < bd["contact_ns_per_tick"] < bd["tick_loop_quiet_ns_per_tick"]
+    assert bd["noise_alone_ns_per_tick"] > 0.0
 
 
 def test_the_sprung_stepper_reuses_its_last_right_hand_side_only_where_it_holds():

@@ -60,5 +60,5 @@ def test_the_tick_loop_takes_the_fields_of_its_named_tuples_in_order():
     from lfa_sim.engine import ticks
 
     params = list(inspect.signature(ticks.ticks.py_func).parameters)
-    fields = [*ticks.State._fields, *ticks.Settings._fields, *ticks.Work._fields]
-    assert params == ["n", *fields, "noise_l", "noise_n", "out"]
+    fields = [*ticks.State._fields, *ticks.Settings._fields, *ticks.Work._fields, *ticks.Noise._fields]
+    assert params == ["n", *fields, "out"]

@@ -111,14 +111,16 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
 
     Runs ``start`` s of the scene, then records ``seconds`` s tick by tick (the contact's inputs
     and state before each period, and its steps and rejections over it), then times, medians
-    of ``repeats``: the same periods through the whole tick loop, through the contact stepper
-    alone (replayed from the record), and the heads' noise for them.  A period is "stick" when
-    the tip slides slower than the stage drives (the spring loads), "slip" otherwise.
+    of ``repeats``: the same periods through the whole tick loop, through the tick loop without
+    noise, through the contact stepper alone (replayed from the record), and the heads' noise
+    for them drawn alone.  A period is "stick" when the tip slides slower than the stage drives
+    (the spring loads), "slip" otherwise.
     """
     from .. import scenes, schema
     from ..engine.layout import E_H, N_CH, ST_RTOL
-    from ..engine.ticks import advance, contact_tier, replay_contact
+    from ..engine.ticks import advance, contact_tier, quiet_noise, replay_contact
     from ..instrument.daq import DQ_DT
+    from ..instrument.heads import noise_block
     from ..numerics.toolbox import S_REJECTED, S_STEPS
     from ..physics import rate_state
     from ..physics.parameters import I_TA, I_U0, I_UDOT, I_VS
@@ -140,13 +142,12 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
     rejected = np.empty(n)
     slow = np.empty(n, bool)
     one = np.empty((1, N_CH))
-    zero = np.zeros(1)
     contact = True
     for i in range(n):
         rec_y[i] = s.y
         rec_h[i] = s.es[E_H]
         st0, rj0 = w.stats[S_STEPS], w.stats[S_REJECTED]
-        advance(1, s, c, w, zero, zero, one)
+        advance(1, s, c, w, eng._noise, one)
         contact = contact and eng.in_contact
         rec[i] = c.k[I_U0], c.k[I_UDOT], c.k[I_TA], c.k[I_VS]
         steps[i] = w.stats[S_STEPS] - st0
@@ -163,24 +164,25 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
         )  # fmt: skip
 
     replay(sc.engine()._w, c.k.copy(), s.y.copy(), 2)  # compiled (first use) outside the timing
-    loop_s, contact_s, noise_s = [], [], []
+    z = sc.engine()._noise
+    noise_block(z.rng, z.nz, z.ns, z.rows, np.empty((2, 2)))  # compiled outside the timing
+    loop_s, quiet_s, contact_s, noise_s = [], [], [], []
     for _ in range(repeats):
-        e2 = sc.engine()
-        e2.advance(int(round(start * rate)))
-        nl = e2._noise_l.block(n)
-        nn = e2._noise_n.block(n)
         out = np.empty((n, N_CH))
+        for noisy, times in ((True, loop_s), (False, quiet_s)):
+            e2 = sc.engine()
+            e2.advance(int(round(start * rate)))
+            t = time.perf_counter()
+            advance(n, e2._s, e2._c, e2._w, e2._noise if noisy else quiet_noise(), out)
+            times.append(time.perf_counter() - t)
+        z = sc.engine()._noise
+        two = np.empty((n, 2))
         t = time.perf_counter()
-        advance(n, e2._s, e2._c, e2._w, nl, nn, out)
-        loop_s.append(time.perf_counter() - t)
-        e3 = sc.engine()
-        t = time.perf_counter()
-        e3._noise_l.block(n)
-        e3._noise_n.block(n)
+        noise_block(z.rng, z.nz, z.ns, z.rows, two)
         noise_s.append(time.perf_counter() - t)
-        k, y = c.k.copy(), s.y.copy()
+        k, y, w3 = c.k.copy(), s.y.copy(), sc.engine()._w
         t = time.perf_counter()
-        replay(e3._w, k, y, n)
+        replay(w3, k, y, n)
         contact_s.append(time.perf_counter() - t)
     ns = 1e9 / n
 
@@ -193,14 +195,17 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
         }
 
     loop_ns = float(np.median(loop_s)) * ns
+    quiet_ns = float(np.median(quiet_s)) * ns
     contact_ns = float(np.median(contact_s)) * ns
     return {
         "seconds": seconds,
         "in_contact_throughout": bool(contact),
         "tick_loop_ns_per_tick": loop_ns,
+        "tick_loop_quiet_ns_per_tick": quiet_ns,
+        "noise_in_loop_ns_per_tick": loop_ns - quiet_ns,
         "contact_ns_per_tick": contact_ns,
-        "rest_of_loop_ns_per_tick": loop_ns - contact_ns,
-        "noise_ns_per_tick": float(np.median(noise_s)) * ns,
+        "rest_of_loop_ns_per_tick": quiet_ns - contact_ns,
+        "noise_alone_ns_per_tick": float(np.median(noise_s)) * ns,
         "stick": None if rsf else per(slow),
         "slip": None if rsf else per(~slow),
         "all": per(np.ones(n, bool)),

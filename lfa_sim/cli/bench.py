@@ -47,10 +47,12 @@ def cmd_bench_realtime(args) -> int:
             else "  (no comparison with LSODA: it solves Eq. (26); this scene's contact is rate-and-state)"
         ),
         f"  where a tick's time goes ({bd['seconds']:g} s of sliding, tick by tick): the tick loop "
-        f"{bd['tick_loop_ns_per_tick']:.0f} ns, of which the contact stepper "
+        f"{bd['tick_loop_ns_per_tick']:.0f} ns with the heads' noise, "
+        f"{bd['tick_loop_quiet_ns_per_tick']:.0f} ns without; of that, the contact stepper "
         f"{bd['contact_ns_per_tick']:.0f} ns "
         f"and the loop, piezo, stage, heads, filters and ADC {bd['rest_of_loop_ns_per_tick']:.0f} ns; "
-        f"the heads' noise, drawn per block, {bd['noise_ns_per_tick']:.0f} ns",
+        f"the noise's draws alone take {bd['noise_alone_ns_per_tick']:.0f} ns, in the loop "
+        f"{bd['noise_in_loop_ns_per_tick']:.0f} ns",
     ]
     for phase in ("stick", "slip"):
         ph = bd[phase]

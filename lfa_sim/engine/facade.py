@@ -22,8 +22,8 @@ from ..instrument.heads import (
     HEAD_S,
     HV_NOMINAL_LATERAL,
     HV_NOMINAL_NORMAL,
-    HeadNoise,
     pack_heads,
+    pack_noise,
 )
 from ..instrument.piezo import N_PIEZO, piezo_settle
 from ..instrument.springs import K_LL, K_LN, K_NL, K_NN
@@ -74,7 +74,7 @@ from .layout import (
     ST_THETA1,
     ST_THETA2,
 )
-from .ticks import Settings, State, Work, advance
+from .ticks import Noise, Settings, State, Work, advance
 
 #: the largest head offset a tare may set (m): the schema's limit on a head's offset
 TARE_LIMIT = 1e-3
@@ -125,8 +125,7 @@ class Engine:
         dt = 1.0 / daq.sample_rate
         self.dt = dt
         rng = np.random.default_rng(seed)
-        self._noise_l = HeadNoise(true.lateral_head, daq.sample_rate, rng)
-        self._noise_n = HeadNoise(true.normal_head, daq.sample_rate, rng)
+        self._noise = Noise(rng, *pack_noise([true.lateral_head, true.normal_head], daq.sample_rate, rng))
         springs = true.springs
         K = springs.stiffness()
         c = springs.compliance()
@@ -392,7 +391,7 @@ class Engine:
     def warm_up(self) -> float:
         """Load (or compile) the tick loop without advancing; returns the seconds it took."""
         tick = _time.perf_counter()
-        advance(0, self._s, self._c, self._w, np.zeros(1), np.zeros(1), np.zeros((1, N_CH)))
+        advance(0, self._s, self._c, self._w, self._noise, np.zeros((1, N_CH)))
         return _time.perf_counter() - tick
 
     def advance(self, n: int) -> Block:
@@ -402,10 +401,8 @@ class Engine:
             raise ParameterError("n", n, "a whole number of samples >= 1")
         t0 = self.time + self.dt
         out = np.empty((n, N_CH))
-        nl = self._noise_l.block(n)
-        nn = self._noise_n.block(n)
         tick = _time.perf_counter()
-        done = advance(n, self._s, self._c, self._w, nl, nn, out)
+        done = advance(n, self._s, self._c, self._w, self._noise, out)
         self.seconds += _time.perf_counter() - tick
         if done != n:
             code = int(self._s.md[MD_STATUS])

@@ -19,7 +19,13 @@ E_EXT = 5  # the piezo extension at the end of the last sample (m)
 E_EREF = 6  # the depth channel's zero: piezo monitor less normal deflection at first contact (m)
 E_DL = 7  # last measured deflections (m): the next inversion of the S-curves starts there
 E_DN = 8
-N_ENGINE = 9
+# the last inversions' voltages (V) and the reciprocal slopes of the nominal S-curves there
+# (m/V; 0: none yet): the next inversion starts a Newton step ahead of the last deflection
+E_VL = 9
+E_RSL = 10
+E_VN = 11
+E_RSN = 12
+N_ENGINE = 13
 
 # -- integer modes ``md`` -----------------------------------------------------------------
 MD_PHASE = 0  # one of the phases below

@@ -40,7 +40,7 @@ from .layout import (
     SLIDING,
     ST_RTOL,
 )
-from .ticks import State, advance
+from .ticks import State, advance, quiet_noise
 
 #: the state carried from one sample to the next (the stage's absolute position is not: nothing
 #: in sliding depends on it)
@@ -97,7 +97,7 @@ class PeriodMap:
         self.c = c._replace(dq=dq, st=st, k=c.k.copy())
         self.base = State(*(a.copy() for a in eng._s))  # noqa: SLF001
         self.carried = CARRIED_IDEAL if self.base.md[MD_IDEAL] == 1 else CARRIED
-        self.zero = np.zeros(1)
+        self.quiet = quiet_noise()  # the map is deterministic: no noise
         self.out = np.empty((1, N_CH))
 
     def get(self, s: State) -> np.ndarray:
@@ -121,7 +121,7 @@ class PeriodMap:
             s.es[E_CMD] = command
         c = self.c._replace(k=self.c.k.copy())
         w = self.eng._w  # noqa: SLF001
-        done = advance(1, s, c, w, self.zero, self.zero, self.out)
+        done = advance(1, s, c, w, self.quiet, self.out)
         if done != 1 or s.md[MD_CONTACT] != 1:
             raise SolverError(
                 "the one-period map left steady sliding (the tip lost contact or a step failed)"

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
@@ -46,8 +47,11 @@ from ..instrument.heads import (
     HV_NOMINAL_NORMAL,
     HV_TRUE_LATERAL,
     HV_TRUE_NORMAL,
+    N_NS,
+    N_NZ,
     NEAR_PEAK,
-    inverse_scurve,
+    inverse_scurve_and_slope,
+    noise_sample,
     scurve_and_slope,
 )
 from ..instrument.piezo import piezo_step
@@ -86,8 +90,12 @@ from .layout import (
     E_EXT,
     E_FNMEAS,
     E_H,
+    E_RSL,
+    E_RSN,
     E_T,
     E_TPHASE,
+    E_VL,
+    E_VN,
     FLAG_ADC_LATERAL,
     FLAG_ADC_NORMAL,
     FLAG_LOOP_SATURATED,
@@ -132,6 +140,15 @@ Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
 #: scratch arrays and counters: the stepper's caches, the contact's analog points of one period
 #: (``t_sub``, ``y_sub``) and the heads' (``sub``: deflections dx, dz and the extension, by row)
 Work = namedtuple("Work", "stats wc t_sub y_sub sub f0 f1 k1 k2 u ynew ft J M piv jstate")
+#: the heads' noise: the seeded generator, each head's settings, state and 1/f rows (0 lateral,
+#: 1 normal; see :func:`~lfa_sim.instrument.heads.pack_noise`), drawn inside the loop
+Noise = namedtuple("Noise", "rng nz ns rows")
+
+
+def quiet_noise() -> Noise:
+    """No noise (every level 0: the loop draws nothing), for maps that must be deterministic."""
+    return Noise(np.random.default_rng(0), np.zeros((2, N_NZ)), np.zeros((2, N_NS)), np.zeros((2, 1)))
+
 
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
@@ -237,15 +254,21 @@ def ticks(
     y, es, md, pz, ctl, stg, filt,  # State
     k, hv, kn, dq, pv, cp, sp, st, atol,  # Settings
     stats, wc, t_sub, y_sub, sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,  # Work
-    noise_l, noise_n, out,
+    rng, nz, ns, rows,  # Noise
+    out,
 ):  # fmt: skip
     """Advance ``n`` sample periods; fill ``out[i, :]`` for samples 1..n of the block.
 
-    The arguments are the fields of :data:`State`, :data:`Settings` and :data:`Work` in their
-    order (:func:`advance` passes them; separate arrays compile to a faster loop than tuples of
-    them), then ``noise_l`` and ``noise_n``, the heads' noise (m) for each sample, and ``out``.
-    Returns the number of samples done (``n`` unless the contact integration failed: then
-    ``md[MD_STATUS]`` says why).
+    The arguments are the fields of :data:`State`, :data:`Settings`, :data:`Work` and
+    :data:`Noise` in their order (:func:`advance` passes them; separate arrays compile to a
+    faster loop than tuples of them), then ``out``.  Returns the number of samples done (``n``
+    unless the contact integration failed: then ``md[MD_STATUS]`` says why).
+
+    The heads' noise is drawn here, at the start of each period, from the generator itself:
+    the period is one chain of dependent steps (the loop's command, the piezo, the contact,
+    the heads, the filters, the ADC, the inversion, the next command), and the draws, which
+    depend on none of it, run in the chain's idle time (fig6: about 5 ns per period against
+    50 ns for the same draws made by numpy before the block).
 
     Compiled without numba's reference counts (``_nrt=False``): the loop allocates nothing,
     and every array it hands to a kernel was counted in and out again, an atomic operation
@@ -253,6 +276,7 @@ def ticks(
     against 300 ns per tick).
     """
     dt = dq[DQ_DT]
+    inv_dt = 1.0 / dt
     q = int(dq[DQ_OVERSAMPLING])
     bits = dq[DQ_BITS]
     vrange = dq[DQ_RANGE]
@@ -287,6 +311,8 @@ def ticks(
     vpk_l = ns_l * nw_l * EXP_MINUS_HALF
     vpk_n = ns_n * nw_n * EXP_MINUS_HALF
     for i in range(n):
+        noise_l = noise_sample(rng, nz, ns, rows, 0)
+        noise_n = noise_sample(rng, nz, ns, rows, 1)
         t = es[E_T]
         phase = md[MD_PHASE]
         flags = 0
@@ -330,7 +356,7 @@ def ticks(
         u0 = e_old - surface
         u1 = e_new - surface
         k[I_U0] = u0
-        k[I_UDOT] = (u1 - u0) / dt
+        k[I_UDOT] = (u1 - u0) * inv_dt
         k[I_TA] = t
         k[I_VS] = v_mean
         for j in range(q):
@@ -439,8 +465,8 @@ def ticks(
         else:
             es[E_EXT] = e_new
         # noise (m, converted at the head's slope) and the ADC
-        vl, over_l = adc(vl + s_l * noise_l[i], bits, vrange)
-        vn, over_n = adc(vn + s_n * noise_n[i], bits, vrange)
+        vl, over_l = adc(vl + s_l * noise_l, bits, vrange)
+        vn, over_n = adc(vn + s_n * noise_n, bits, vrange)
         vp, _ = adc(vp, bits, vrange)
         if over_l:
             flags |= FLAG_ADC_LATERAL
@@ -453,10 +479,20 @@ def ticks(
         if abs(vn) >= NEAR_PEAK * vpk_n or abs(sub_dz[q - 1]) > w_n:
             flags |= FLAG_PEAK_NORMAL
         # 6. calibrated channels (nominal constants)
-        d_l = inverse_scurve(vl, ns_l, nw_l, es[E_DL] + noff_l) - noff_l
-        d_n = inverse_scurve(vn, ns_n, nw_n, es[E_DN] + noff_n) - noff_n
+        # each from a Newton step ahead of the last sample's deflection, which costs no
+        # exponential: one iteration then finishes it (see inverse_scurve_and_slope)
+        g_l = es[E_DL] + noff_l + (vl - es[E_VL]) * es[E_RSL]
+        g_n = es[E_DN] + noff_n + (vn - es[E_VN]) * es[E_RSN]
+        d_l, sl_nom = inverse_scurve_and_slope(vl, ns_l, nw_l, g_l)
+        d_n, sn_nom = inverse_scurve_and_slope(vn, ns_n, nw_n, g_n)
+        d_l -= noff_l
+        d_n -= noff_n
         es[E_DL] = d_l
         es[E_DN] = d_n
+        es[E_VL] = vl
+        es[E_VN] = vn
+        es[E_RSL] = 1.0 / sl_nom if sl_nom > 0.0 else 0.0
+        es[E_RSN] = 1.0 / sn_nom if sn_nom > 0.0 else 0.0
         fn_meas = kn[K_NN] * d_n + kn[K_NL] * d_l
         fl_meas = kn[K_LN] * d_n + kn[K_LL] * d_l
         e_mon = vp / pmon
@@ -531,9 +567,9 @@ def replay_contact(
     return n
 
 
-def advance(n, s: State, c: Settings, w: Work, noise_l, noise_n, out) -> int:
+def advance(n, s: State, c: Settings, w: Work, noise: Noise, out) -> int:
     """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done."""
-    return ticks(n, *s, *c, *w, noise_l, noise_n, out)
+    return ticks(n, *s, *c, *w, *noise, out)
 
 
-__all__ = ["ticks", "advance", "State", "Settings", "Work"]
+__all__ = ["ticks", "advance", "quiet_noise", "State", "Settings", "Work", "Noise"]

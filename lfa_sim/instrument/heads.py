@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..quantity import quantity
 from ._jit import kernel
@@ -87,7 +88,7 @@ def scurve(d, sensitivity, peak):
 @kernel
 def scurve_and_slope(d, sensitivity, peak):
     """``(V(d), dV/dd)`` (V, V/m)."""
-    r = d / peak
+    r = d * (1.0 / peak)
     e = math.exp(-0.5 * r * r)
     return sensitivity * d * e, sensitivity * e * (1.0 - r * r)
 
@@ -99,19 +100,35 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
     Voltages at or past the peak voltage return ``+-peak`` (the caller flags
     them).  ``guess``: a nearby deflection (the last sample's) to start from.
     """
+    return inverse_scurve_and_slope(v, sensitivity, peak, guess)[0]
+
+
+@kernel
+def inverse_scurve_and_slope(v, sensitivity, peak, guess=0.0):
+    """``(d, dV/dd)``: :func:`inverse_scurve`, and the curve's slope (V/m) at the last
+    Newton iterate, within a millionth of the peak of ``d`` (0 at or past a peak).
+
+    With the last sample's deflection, voltage and slope, the tick loop starts this
+    sample's inversion a Newton step ahead of the last deflection, ``d + (v - V) / slope``,
+    at no cost: the deflection moves by nanometres from sample to sample, so that guess is
+    within picometres, and one Newton iteration (one exponential) finishes it to round-off
+    where starting from ``d`` takes two.
+    """
     vpk = sensitivity * peak * math.exp(-0.5)
     if v >= vpk:
-        return peak
+        return peak, 0.0
     if v <= -vpk:
-        return -peak
+        return -peak, 0.0
     # Newton from the linear estimate, safeguarded by bisection on (-peak, peak)
     lo = -peak
     hi = peak
     d = guess if lo < guess < hi and guess != 0.0 else v / sensitivity
     if not (lo < d < hi):
         d = 0.5 * (lo + hi)
+    df = 0.0
+    inv_peak = 1.0 / peak
     for _ in range(100):
-        r = d / peak
+        r = d * inv_peak
         e = math.exp(-0.5 * r * r)
         f = sensitivity * d * e - v
         if f > 0.0:
@@ -123,87 +140,103 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
         if df > 0.0 and abs(step) <= 1e-6 * peak:
             # Newton converges quadratically here: after this step the error is
             # below (step / peak)^2 peak <= 1e-12 peak, a thousandth of a pm
-            return d - step
+            return d - step, df
         dn = d - step
         if df <= 0.0 or not (lo < dn < hi):
             dn = 0.5 * (lo + hi)
         if hi - lo <= 1e-15 * peak:
-            return dn
+            return dn, df
         d = dn
-    return d
+    return d, df
 
 
-# slots of the 1/f generator's state
-PINK_COUNT = 0
-PINK_SUM = 1
+# a head's noise: its settings ``nz[h]`` (m) and its state ``ns[h]``, head ``h`` a row (the
+# engine's: 0 lateral, 1 normal), and its 1/f rows ``rows[h]`` (m)
+NZ_WHITE = 0  # white noise, rms per sample
+NZ_SIGMA = 1  # the rms of each 1/f row
+NZ_DRIFT = 2  # the random walk's rms step per sample
+N_NZ = 3
+NS_COUNT = 0  # samples so far: the 1/f rows' clock
+NS_PINK = 1  # the sum of the 1/f rows
+NS_WALK = 2  # the drift's level
+N_NS = 3
 
 
-@kernel
-def _noise_block(out, draws, white, rows, state, sigma, drift_step, drift_level):
-    """One pass over a block: ``out[i] = white d0[i] + pink + drift`` from the standard normals
-    ``draws`` (float32, one row each for the white noise, the 1/f rows' redraws if ``sigma`` >
-    0, the drift's steps if ``drift_step`` > 0, in that order).  Returns the drift's level.
+def pack_noise(heads, sample_rate: float, rng: np.random.Generator):
+    """``(nz, ns, rows)`` for ``heads`` (one row each) at ``sample_rate`` (Hz): the white
+    noise scaled to the rate, one 1/f row per octave from the Nyquist frequency down to about
+    1 mHz, each drawn from ``rng`` so that the 1/f noise starts stationary, the drift at 0."""
+    rate = float(sample_rate)
+    # 3.32 octaves make a decade, so each row carries rms / sqrt(3.32)
+    n_rows = max(1, int(math.ceil(math.log2(rate / 2.0 / 1e-3))))
+    nz = np.zeros((len(heads), N_NZ))
+    ns = np.zeros((len(heads), N_NS))
+    rows = np.zeros((len(heads), n_rows))
+    for h, head in enumerate(heads):
+        nz[h, NZ_WHITE] = head.white_noise * math.sqrt(rate / 10e3)
+        nz[h, NZ_SIGMA] = head.pink_noise / math.sqrt(math.log2(10.0))
+        nz[h, NZ_DRIFT] = head.drift / math.sqrt(rate)
+        rows[h] = nz[h, NZ_SIGMA] * rng.standard_normal(n_rows)
+        ns[h, NS_PINK] = rows[h].sum()
+    return nz, ns, rows
+
+
+@njit(nogil=True, error_model="numpy", inline="always")
+def noise_sample(rng, nz, ns, rows, h):
+    """The next sample of head ``h``'s noise (m), drawn from the generator ``rng`` in the
+    compiled code (the tick loop's, between its other work): the white noise, the 1/f rows'
+    redraw, then the drift's step, each a standard normal if its level is above zero.
 
     1/f: Voss-McCartney, row ``r`` is redrawn every ``2^(r+1)`` samples (the trailing zeros of
-    the sample count), and the sum of the rows is ~1/f; ``state[PINK_COUNT]``: the samples so
-    far, ``state[PINK_SUM]``: the running sum.  Drift: a random walk of ``drift_step`` (m)
-    per sample from ``drift_level``.
+    the sample count), and the sum of the rows is ~1/f.  Drift: a random walk.
     """
-    n_rows = rows.size
-    pink = sigma > 0.0
-    drift = drift_step > 0.0
-    kp = 1
-    kd = 2 if pink else 1
-    count = int(state[PINK_COUNT])
-    total = state[PINK_SUM]
-    walk = 0.0
-    for i in range(out.size):
-        v = white * np.float64(draws[0, i])
-        if pink:
-            count += 1
-            k = count
-            r = 0
-            while (k & 1) == 0 and r < n_rows - 1:
-                k >>= 1
-                r += 1
-            new = sigma * np.float64(draws[kp, i])
-            total += new - rows[r]
-            rows[r] = new
-            v += total
-        if drift:
-            walk += drift_step * np.float64(draws[kd, i])
-            v += drift_level + walk
-        out[i] = v
-    state[PINK_COUNT] = count
-    state[PINK_SUM] = total
-    return drift_level + walk
+    v = 0.0
+    white = nz[h, NZ_WHITE]
+    if white > 0.0:
+        v = white * rng.standard_normal()
+    sigma = nz[h, NZ_SIGMA]
+    if sigma > 0.0:
+        count = int(ns[h, NS_COUNT]) + 1
+        ns[h, NS_COUNT] = count
+        n_rows = rows.shape[1]
+        r = 0
+        while (count & 1) == 0 and r < n_rows - 1:
+            count >>= 1
+            r += 1
+        new = sigma * rng.standard_normal()
+        total = ns[h, NS_PINK] + new - rows[h, r]
+        rows[h, r] = new
+        ns[h, NS_PINK] = total
+        v += total
+    drift = nz[h, NZ_DRIFT]
+    if drift > 0.0:
+        walk = ns[h, NS_WALK] + drift * rng.standard_normal()
+        ns[h, NS_WALK] = walk
+        v += walk
+    return v
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def noise_block(rng, nz, ns, rows, out):
+    """The next ``out.shape[0]`` samples of every head's noise into ``out[:, h]`` (m), in the
+    tick loop's order: each sample, head by head.  Compiled without reference counts, as the
+    tick loop is: with them, each use of the generator counts it in and out (fig6's two
+    heads: 130 against 20 ns per sample)."""
+    for i in range(out.shape[0]):
+        for h in range(nz.shape[0]):
+            out[i, h] = noise_sample(rng, nz, ns, rows, h)
 
 
 class HeadNoise:
-    """Stateful noise of one head (m), continuous across blocks, from a seeded generator."""
+    """Stateful noise of one head (m), continuous across blocks, from a seeded generator: the
+    tick loop's own kernel (:func:`noise_sample`), sample by sample."""
 
     def __init__(self, head: FocusErrorHead, sample_rate: float, rng: np.random.Generator):
         self.rng = rng
-        self.rate = float(sample_rate)
-        self.white = head.white_noise * math.sqrt(self.rate / 10e3)
-        # one row per octave from the Nyquist frequency down to about 1 mHz;
-        # 3.32 octaves make a decade, so each row carries rms / sqrt(3.32)
-        n_rows = max(1, int(math.ceil(math.log2(self.rate / 2.0 / 1e-3))))
-        self.sigma = head.pink_noise / math.sqrt(math.log2(10.0))
-        self.rows = self.sigma * rng.standard_normal(n_rows)  # start stationary
-        self.state = np.zeros(2)
-        self.state[PINK_SUM] = float(self.rows.sum())
-        self.drift_step = head.drift / math.sqrt(self.rate)
-        self.drift_level = 0.0
+        self.nz, self.ns, self.rows = pack_noise([head], sample_rate, rng)
 
     def block(self, n: int) -> np.ndarray:
         """The next ``n`` samples of noise (m)."""
-        # single-precision draws: half the cost, and 1e-7 relative is far below any use; all
-        # of a block's in one call, in the order the components take them, and one pass
-        kinds = 1 + (self.sigma > 0.0) + (self.drift_step > 0.0)
-        draws = self.rng.standard_normal((kinds, n), dtype=np.float32)
-        out = np.empty(n)
-        self.drift_level = _noise_block(
-            out, draws, self.white, self.rows, self.state, self.sigma, self.drift_step, self.drift_level
-        )
-        return out
+        out = np.empty((n, 1))
+        noise_block(self.rng, self.nz, self.ns, self.rows, out)
+        return out[:, 0]

@@ -12,7 +12,11 @@ from lfa_sim.physics import rate_state as rs
 
 @pytest.mark.parametrize("ideal", [False, True])
 def test_steady_sliding_on_the_instrument_is_the_laws(ideal):
-    sets = ["operating.drive_speed=1e-5"] + (["loop.ideal=true"] if ideal else [])
+    # the heads' 1/f noise and drift move a 2 s mean of the measured friction coefficient by
+    # about 1e-3 (a few nm of the normal head's, times k_n, over F_n; 5e-4 to 1.7e-3 over five
+    # seeds): off, so that what is compared is the calibration; the white noise stays
+    quiet = [f"heads.{h}.{n}=0" for h in ("lateral", "normal") for n in ("pink_noise", "drift")]
+    sets = ["operating.drive_speed=1e-5", *quiet] + (["loop.ideal=true"] if ideal else [])
     sc = scenes.with_overrides(scenes.load("rate_state"), sets)
     e = sc.engine()
     d = concatenate(list(e.run(12.0)))
@@ -22,7 +26,8 @@ def test_steady_sliding_on_the_instrument_is_the_laws(ideal):
     assert mu_true == pytest.approx(float(mu_ss), abs=2e-4)
     # the measured channels see it too (the scene is calibrated exactly), and nothing indents
     mu_meas = np.mean(d["lateral_force"][last]) / np.mean(d["normal_force"][last])
-    assert mu_meas == pytest.approx(float(mu_ss), abs=2e-3)
+    # (within 1e-5 with the finite loop; the ideal loop's read 3e-4 low, 7e-4 without noise)
+    assert mu_meas == pytest.approx(mu_true, abs=1e-3)
     assert np.all(d["true_depth"][last] == 0.0)
     assert e.steps_per_sample < 3.0
 
