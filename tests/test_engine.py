@@ -197,6 +197,25 @@ def test_memory_stays_flat_over_long_runs():
     assert max(held) - min(held) < 1e6
 
 
+def test_nothing_is_held_from_call_to_call():
+    """Many short blocks (a server's): Python memory stays where it settles.  An entry into the
+    tick loop without reference counts kept about 50 bytes a call (the noise's generator)."""
+    import gc
+    import tracemalloc
+
+    eng = scenes.with_overrides(scenes.load("fig6"), ["stage.travel=0.02"]).engine()
+    eng.advance(100)
+    tracemalloc.start()
+    held = []
+    for _ in range(4):
+        for _ in range(2000):
+            eng.advance(10)
+        gc.collect()
+        held.append(tracemalloc.get_traced_memory()[0])
+    tracemalloc.stop()
+    assert held[-1] - held[1] < 20e3  # the leak: 2 x 2000 x 50 bytes
+
+
 def test_the_tick_breakdown_accounts_for_every_period():
     """``bench realtime``'s breakdown: the stick and slip periods make up the run, their steps
     per sample average to the whole's, every period takes at least one step (the stepper's

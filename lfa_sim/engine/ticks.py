@@ -567,9 +567,18 @@ def replay_contact(
     return n
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def ticks_entry(*args):
+    """:func:`ticks`, entered from Python through a function with numba's reference counts:
+    an entry without them never gives back what it took to hold the noise's generator
+    (about 100 bytes a call, found by ``bench realtime``'s memory check).  The counts are
+    taken once a block here, not in the loop."""
+    return ticks(*args)
+
+
 def advance(n, s: State, c: Settings, w: Work, noise: Noise, out) -> int:
     """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done."""
-    return ticks(n, *s, *c, *w, *noise, out)
+    return ticks_entry(n, *s, *c, *w, *noise, out)
 
 
 __all__ = ["ticks", "advance", "quiet_noise", "State", "Settings", "Work", "Noise"]

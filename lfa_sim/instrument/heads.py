@@ -216,12 +216,18 @@ def noise_sample(rng, nz, ns, rows, h):
     return v
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@kernel
 def noise_block(rng, nz, ns, rows, out):
     """The next ``out.shape[0]`` samples of every head's noise into ``out[:, h]`` (m), in the
-    tick loop's order: each sample, head by head.  Compiled without reference counts, as the
-    tick loop is: with them, each use of the generator counts it in and out (fig6's two
-    heads: 130 against 20 ns per sample)."""
+    tick loop's order: each sample, head by head."""
+    _noise_loop(rng, nz, ns, rows, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _noise_loop(rng, nz, ns, rows, out):
+    """:func:`noise_block`'s loop, compiled without reference counts as the tick loop is:
+    with them, each use of the generator counts it in and out (fig6's two heads: 130 against
+    20 ns per sample).  Entered through :func:`noise_block`, which holds the generator."""
     for i in range(out.shape[0]):
         for h in range(nz.shape[0]):
             out[i, h] = noise_sample(rng, nz, ns, rows, h)
