@@ -234,6 +234,21 @@ def test_the_tick_breakdown_accounts_for_every_period():
     assert bd["noise_alone_ns_per_tick"] > 0.0
 
 
+def test_the_instrument_against_lsoda_is_timed_in_turns():
+    """``bench realtime``'s ratio: both timed in turn, the ratio that of the medians (with two
+    turns it lies between the turns' own), LSODA's solve complete; none for a contact that has
+    no Eq. (26)."""
+    from lfa_sim.bench.realtime import against_lsoda
+
+    res = against_lsoda("fig6", seconds=0.5, repeats=2, progress=lambda *a: None)
+    assert res["lsoda_status"] == 0
+    assert res["ratio"] == pytest.approx(res["lsoda_s"] / res["instrument_s"])
+    lo, hi = res["ratio_range"]
+    assert 0.0 < lo <= res["ratio"] * (1 + 1e-12) and res["ratio"] <= hi * (1 + 1e-12)
+    assert res["ns_per_tick"] == pytest.approx(res["instrument_s"] / 5000 * 1e9)
+    assert against_lsoda("rate_state", seconds=0.1, repeats=1) is None
+
+
 def test_the_sprung_stepper_reuses_its_last_right_hand_side_only_where_it_holds():
     """A period that starts where the last ended, on its state and its promised piezo
     position, starts from the last right-hand side: the run is the one with a fresh first

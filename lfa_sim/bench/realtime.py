@@ -60,12 +60,13 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
     }
 
 
-def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) -> dict:
+def against_lsoda(scene_name="fig6", seconds=20.0, repeats=5, progress=print) -> dict:
     """The whole instrument against a user's scipy script, side by side in one run: ``seconds``
     of the scene through the tick loop (noise, loop, DAQ at its rate), and scipy's LSODA (rtol
     1e-6, a numpy right-hand side, as the work-precision bench's baseline) on the bare Eq. (26)
     of the same contact and operating point over the same time, from steady sliding perturbed by
-    1%.  Medians of ``repeats``; the ratio holds across hosts where absolute speeds do not.
+    1%.  Medians of ``repeats``, the two in turn (``ratio_range``: the ratio in each turn); the
+    ratio holds across hosts where absolute speeds do not.
     None for a rate-and-state scene (no Eq. (26) to solve)."""
     from .. import scenes
     from ..physics import rate_state
@@ -75,9 +76,15 @@ def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) ->
     sc = scenes.load(scene_name)
     if rate_state.is_rate_state(sc.contact.law):
         return None  # Eq. (26) is the ploughing contact's: nothing to compare with
-    inst = []
+    p, fn, vs = sc.contact, sc.normal_force, sc.drive_speed
+    f, _jac = user_rhs_factory(p, fn, vs)
+    y0 = initial_state(p, fn, vs, start="steady")
+    scl = state_scales(p, fn, vs)
+    atol = np.array([scl["x1"], scl["v"], scl["z"]]) * 1e-6
+    t_out = np.arange(int(round(seconds * 1e4)) + 1) / 1e4
+    inst, lsoda = [], []
     ticks = 0
-    for _ in range(repeats):
+    for _ in range(repeats):  # in turn, so that both see the machine in the same state
         eng = sc.engine()
         eng.warm_up()
         t = time.perf_counter()
@@ -85,22 +92,16 @@ def against_lsoda(scene_name="fig6", seconds=20.0, repeats=3, progress=print) ->
             pass
         inst.append(time.perf_counter() - t)
         ticks = eng.samples
-    p, fn, vs = sc.contact, sc.normal_force, sc.drive_speed
-    f, _jac = user_rhs_factory(p, fn, vs)
-    y0 = initial_state(p, fn, vs, start="steady")
-    scl = state_scales(p, fn, vs)
-    atol = np.array([scl["x1"], scl["v"], scl["z"]]) * 1e-6
-    t_out = np.arange(int(round(seconds * 1e4)) + 1) / 1e4
-    lsoda = []
-    for _ in range(repeats):
         sec, sol = scipy_time(f, y0[:3], seconds, t_out, "LSODA", 1e-6, atol)
         lsoda.append(sec)
+    r = [b / a for a, b in zip(inst, lsoda)]
     progress(f"  instrument {np.median(inst):.3f} s, LSODA on Eq. (26) {np.median(lsoda):.3f} s")
     return {
         "seconds": seconds,
         "instrument_s": float(np.median(inst)),
         "lsoda_s": float(np.median(lsoda)),
         "ratio": float(np.median(lsoda) / np.median(inst)),
+        "ratio_range": [float(min(r)), float(max(r))],
         "ns_per_tick": float(np.median(inst) / max(ticks, 1) * 1e9),
         "lsoda_status": int(sol.status),
     }

@@ -42,7 +42,8 @@ def cmd_bench_realtime(args) -> int:
         (
             f"  {lsoda['seconds']:g} s of the whole instrument: {lsoda['instrument_s']:.3f} s "
             f"({lsoda['ns_per_tick']:.0f} ns per tick); scipy LSODA (rtol 1e-6, numpy rhs) on the bare "
-            f"Eq. (26): {lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster"
+            f"Eq. (26): {lsoda['lsoda_s']:.3f} s; the instrument is {lsoda['ratio']:.1f}x faster "
+            f"({lsoda['ratio_range'][0]:.1f}-{lsoda['ratio_range'][1]:.1f}x turn by turn)"
             if lsoda
             else "  (no comparison with LSODA: it solves Eq. (26); this scene's contact is rate-and-state)"
         ),
