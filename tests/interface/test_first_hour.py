@@ -146,12 +146,19 @@ def test_a_script_given_an_endpoint_without_a_scheme_says_so():
     assert r.returncode == 2 and "Traceback" not in r.stderr and "tcp://" in r.stderr
 
 
+def _as_from_a_terminal():
+    """SIGINT as a shell's foreground job has it: a test run started in the background (``cmd
+    &`` without job control) ignores SIGINT, and a child inherits that, so Python in it would
+    never raise KeyboardInterrupt (the script ran its full 70 s and exited 0)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_in_a_script_stops_and_retracts(server_factory, tmp_path):
     srv = server_factory(speed="realtime").wait_ready()
     child = subprocess.Popen(
         [sys.executable, str(SCRIPTS / "record_trace.py"), "--endpoint", srv.endpoint, "--out",
          str(tmp_path / "t"), "--quiet", "--settle", "60"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_as_from_a_terminal,
     )  # fmt: skip
     with LFA(srv.endpoint) as lfa:
         deadline = time.monotonic() + 120
