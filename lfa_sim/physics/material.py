@@ -57,6 +57,27 @@ def yield_stress(p):
     return 0.0
 
 
+#: pi/2 less its nearest double, for :func:`atan` (Cephes' MOREBITS)
+HALF_PI_LOW = 6.123233995736766e-17
+#: above this |x|, :func:`atan` sums its series in 1/x (the next term, below x^-9 / 9, is under 1e-28)
+ATAN_FAR = 1e3
+
+
+@kernel_inline
+def atan(x):
+    """``math.atan(x)``; for ``|x| > ATAN_FAR`` from ``atan(x) = +-pi/2 - atan(1/x)`` and the
+    series of ``atan(1/x)`` to its fourth term: one division and a few multiply-adds in line,
+    where the library's call costs about 16 ns and the spills around it.  The arctan law is
+    always there in the tick loop's contact (its crossover speed is 1e-11 m/s; fig6 slides at
+    1e6-4e7 times it).  Within an ulp of the library's (tests)."""
+    if abs(x) > ATAN_FAR:
+        u = 1.0 / x
+        u2 = u * u
+        series = u * (1.0 - u2 * (1.0 / 3.0 - u2 * (0.2 - u2 * (1.0 / 7.0))))
+        return math.copysign(0.5 * math.pi, x) - (series - math.copysign(HALF_PI_LOW, x))
+    return math.atan(x)
+
+
 @kernel
 def stress(v, p):
     """Ploughing stress ``sigma_x`` (Pa) at sliding speed ``v`` (m/s).
@@ -69,7 +90,7 @@ def stress(v, p):
     law = p[I_LAW]
     if law == ARCTAN:
         # the constants' quotients off the state's path: v times them, not v over them
-        return (2.0 / math.pi) * sigma0 * math.atan(v * (0.5 * math.pi / p[I_VC])) + visc * v
+        return (2.0 / math.pi) * sigma0 * atan(v * (0.5 * math.pi / p[I_VC])) + visc * v
     if law == BINGHAM:
         if v > 0.0:
             return sigma0 + visc * v
@@ -163,7 +184,7 @@ def speed_for_stress(s, p, guess=-1.0):
     elif lo < guess < hi:
         v = guess  # warm start: along a trajectory the previous sample's speed
     for _ in range(200):
-        f = (2.0 / math.pi) * sigma0 * math.atan(a * v) + visc * v - target
+        f = (2.0 / math.pi) * sigma0 * atan(a * v) + visc * v - target
         if f > 0.0:
             hi = v
         else:

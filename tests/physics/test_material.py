@@ -64,3 +64,19 @@ def test_slope_matches_finite_difference(law, v):
 def test_slot_constants_are_used():
     p = kvec(law=material.ARCTAN, crossover_speed=2e-11)
     assert p[I_LAW] == material.ARCTAN and p[I_VC] == 2e-11
+
+
+def test_the_kernels_arctan_is_the_librarys_within_an_ulp():
+    """``material.atan`` sums the series in 1/x above ``ATAN_FAR``: against ``math.atan`` over
+    twelve decades either side and through the switch, never more than an ulp apart, and the
+    same double in nearly every case."""
+    from numba import njit
+
+    f = njit(lambda x: material.atan(x))
+    far = np.logspace(np.log10(material.ATAN_FAR), 15, 20001)
+    xs = np.concatenate([far, -far, np.linspace(-2e3, 2e3, 4001), [0.0, 1e-300, -0.5]])
+    ref = np.array([math.atan(x) for x in xs])
+    got = np.array([f(x) for x in xs])
+    ulps = np.abs(got - ref) / np.spacing(np.abs(ref))
+    assert np.max(ulps) <= 1.0
+    assert np.mean(ulps == 0.0) > 0.999
