@@ -267,8 +267,8 @@ def ticks(
     The heads' noise is drawn here, at the start of each period, from the generator itself:
     the period is one chain of dependent steps (the loop's command, the piezo, the contact,
     the heads, the filters, the ADC, the inversion, the next command), and the draws, which
-    depend on none of it, run in the chain's idle time (fig6: about 5 ns per period against
-    50 ns for the same draws made by numpy before the block).
+    depend on none of it, run in the chain's idle time (fig6: 19-29 ns per period against
+    61-66 ns for the same draws made by numpy before the block).
 
     Compiled without numba's reference counts (``_nrt=False``): the loop allocates nothing,
     and every array it hands to a kernel was counted in and out again, an atomic operation

@@ -227,7 +227,7 @@ def noise_block(rng, nz, ns, rows, out):
 def _noise_loop(rng, nz, ns, rows, out):
     """:func:`noise_block`'s loop, compiled without reference counts as the tick loop is:
     with them, each use of the generator counts it in and out (fig6's two heads: 130 against
-    20 ns per sample).  Entered through :func:`noise_block`, which holds the generator."""
+    30 ns per sample).  Entered through :func:`noise_block`, which holds the generator."""
     for i in range(out.shape[0]):
         for h in range(nz.shape[0]):
             out[i, h] = noise_sample(rng, nz, ns, rows, h)
