@@ -213,7 +213,9 @@ def test_nothing_is_held_from_call_to_call():
         gc.collect()
         held.append(tracemalloc.get_traced_memory()[0])
     tracemalloc.stop()
-    assert held[-1] - held[1] < 20e3  # the leak: 2 x 2000 x 50 bytes
+    # the leak held about 200 kB over these 4 000 calls; what numba keeps of the generator
+    # grows in steps to a bound (up to 33 kB here in 4 000 calls, about 0.1 MB in all)
+    assert held[-1] - held[1] < 80e3
 
 
 def test_the_tick_breakdown_accounts_for_every_period():
