@@ -212,9 +212,10 @@ def _generic_period(
 def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats, wc):
     """The sprung tier's ROS2 over one period: ``(status, h, points done)``.  Compiled apart
     from the tick loop (inlined, it doubles the loop's first compile) and without reference
-    counts (a count per array argument and call costs more than the step's arithmetic)."""
+    counts (a count per array argument and call costs more than the step's arithmetic).
+    Without the work and dissipation quadratures: nothing the loop computes reads them."""
     status, h, ko, _ = sprung_ros2(
-        y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc, u_end
+        y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc, u_end, False
     )
     return status, h, ko
 

@@ -107,13 +107,20 @@ def _invert_w(gh, wc):
 
 
 @jit_inline
-def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc, u_end=math.nan):
+def sprung_ros2(
+    y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc, u_end=math.nan, quadratures=True
+):
     """Advance ``y = (x1, x2, z, W, D)`` (in place) from ``t0`` to ``t1``; dense output of
     ``(x1, x2, z)`` at every ``t_out`` in ``(t0, t1]``.  Returns a :data:`~lfa_sim.numerics.toolbox.Result`.
 
     ``u_end``: the piezo position (``p[I_U0]``) the caller will start the next call from; if it
     does, at ``t1`` and on the state this call ends on, that call starts from this one's last
     right-hand side.
+
+    ``quadratures``: False leaves ``W`` and ``D`` where they are and skips their stages (the
+    tick loop, which reads neither: about 5 ns of a 95 ns step in stick).  A constant where
+    this is inlined, so that the compiler drops their arithmetic; ``(x1, x2, z)``, the step
+    control and the dense output are the same either way (tests).
     """
     x1 = y[0]
     x2 = y[1]
@@ -181,8 +188,11 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
         k10 = w0 * b0 + w1 * b1 + w2 * b2
         k11 = w3 * b0 + w4 * b1 + w5 * b2
         k12 = w6 * b0 + w7 * b1 + w8 * b2
-        k13 = f3 + gh * t3_ + gh * (q0 * k10 + q1 * k12)
-        k14 = f4 + gh * t4_ + gh * (q2 * k10 + q3 * k11 + q4 * k12)
+        k13 = 0.0
+        k14 = 0.0
+        if quadratures:
+            k13 = f3 + gh * t3_ + gh * (q0 * k10 + q1 * k12)
+            k14 = f4 + gh * t4_ + gh * (q2 * k10 + q3 * k11 + q4 * k12)
         # stage 2
         e0, e1, e2, e3, e4 = sprung_f(t + h, x1 + h * k10, x2 + h * k11, z + h * k12, p)
         stats[S_RHS] += 1
@@ -192,8 +202,11 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
         k20 = w0 * b0 + w1 * b1 + w2 * b2
         k21 = w3 * b0 + w4 * b1 + w5 * b2
         k22 = w6 * b0 + w7 * b1 + w8 * b2
-        k23 = e3 - 2.0 * k13 - gh * t3_ + gh * (q0 * k20 + q1 * k22)
-        k24 = e4 - 2.0 * k14 - gh * t4_ + gh * (q2 * k20 + q3 * k21 + q4 * k22)
+        k23 = 0.0
+        k24 = 0.0
+        if quadratures:
+            k23 = e3 - 2.0 * k13 - gh * t3_ + gh * (q0 * k20 + q1 * k22)
+            k24 = e4 - 2.0 * k14 - gh * t4_ + gh * (q2 * k20 + q3 * k21 + q4 * k22)
         n0 = x1 + h * (1.5 * k10 + 0.5 * k20)
         n1 = x2 + h * (1.5 * k11 + 0.5 * k21)
         n2 = z + h * (1.5 * k12 + 0.5 * k22)
@@ -208,24 +221,32 @@ def sprung_ros2(y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stat
             h *= 0.2 if not math.isfinite(err) else max(0.2, 0.9 / math.sqrt(err))
             wc[WC_AGE] = 1e9
             continue
-        n3 = qw + h * (1.5 * k13 + 0.5 * k23)
-        n4 = qd + h * (1.5 * k14 + 0.5 * k24)
+        n3 = qw
+        n4 = qd
+        if quadratures:
+            n3 = qw + h * (1.5 * k13 + 0.5 * k23)
+            n4 = qd + h * (1.5 * k14 + 0.5 * k24)
         tn = t1 if last else t + h
         g0, g1, g2, g3, g4 = sprung_f(tn, n0, n1, n2, p)
         stats[S_RHS] += 1
         if k_out < t_out.size and t_out[k_out] <= tn:
+            # the cubic Hermite interpolant in powers of theta, its coefficients once a step:
+            # y + theta (h f + theta (3 d - 2 h f - h g + theta (h f + h g - 2 d))), d = y_new - y
             inv_h = 1.0 / h
+            c10, c11, c12 = h * f0, h * f1_, h * f2
+            e0_, e1_, e2_ = h * g0, h * g1, h * g2
+            d0, d1, d2 = n0 - x1, n1 - x2, n2 - z
+            c20 = 3.0 * d0 - 2.0 * c10 - e0_
+            c21 = 3.0 * d1 - 2.0 * c11 - e1_
+            c22 = 3.0 * d2 - 2.0 * c12 - e2_
+            c30 = c10 + e0_ - 2.0 * d0
+            c31 = c11 + e1_ - 2.0 * d1
+            c32 = c12 + e2_ - 2.0 * d2
             while k_out < t_out.size and t_out[k_out] <= tn:
                 th = (t_out[k_out] - t) * inv_h
-                s2 = th * th
-                s3 = s2 * th
-                h00 = 2.0 * s3 - 3.0 * s2 + 1.0
-                h10 = (s3 - 2.0 * s2 + th) * h
-                h01 = -2.0 * s3 + 3.0 * s2
-                h11 = (s3 - s2) * h
-                y_out[k_out, 0] = h00 * x1 + h10 * f0 + h01 * n0 + h11 * g0
-                y_out[k_out, 1] = h00 * x2 + h10 * f1_ + h01 * n1 + h11 * g1
-                y_out[k_out, 2] = h00 * z + h10 * f2 + h01 * n2 + h11 * g2
+                y_out[k_out, 0] = x1 + th * (c10 + th * (c20 + th * c30))
+                y_out[k_out, 1] = x2 + th * (c11 + th * (c21 + th * c31))
+                y_out[k_out, 2] = z + th * (c12 + th * (c22 + th * c32))
                 k_out += 1
         if not (math.isfinite(n0) and math.isfinite(n1) and math.isfinite(n2)):
             return Result(NOT_FINITE, h, k_out, t)

@@ -143,3 +143,52 @@ def test_scalar_sprung_stepper_is_the_generic_one():
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-18)
     np.testing.assert_allclose(yb, ya, rtol=1e-9, atol=1e-18)
     assert sa[0] == sb[0] and sa[3] == sb[3]  # the same steps and Jacobians
+
+
+def test_sprung_stepper_without_quadratures_steps_the_same():
+    # the tick loop's stepper skips W and D: (x1, x2, z), the dense output and the step
+    # control must be the same to the bit, and W, D left where they were
+    from numba import njit
+
+    from lfa_sim.numerics import sprung_ros2
+
+    @njit
+    def steps(quadratures, y, k, atol, t_sub, y_out, stats, wc, n, dt, y_all):
+        h = 1e-7
+        for i in range(n):
+            t = i * dt
+            for j in range(t_sub.size):
+                t_sub[j] = t + dt * (j + 1) / t_sub.size
+            if quadratures:
+                st, h, _, _ = sprung_ros2.sprung_ros2(
+                    y, t, t + dt, t_sub, y_out, k, 1e-6, atol, h, dt, 10**6, stats, wc, np.nan, True
+                )
+            else:
+                st, h, _, _ = sprung_ros2.sprung_ros2(
+                    y, t, t + dt, t_sub, y_out, k, 1e-6, atol, h, dt, 10**6, stats, wc, np.nan, False
+                )
+            if st != 0:
+                return i
+            y_all[i, :3] = y_out[-1]
+        return n
+
+    k, y0, atol = sprung_setup(udot=2e-6, symmetric=False)
+    runs = []
+    for quadratures in (True, False):
+        y = y0.copy()
+        y[3], y[4] = 1.25, -0.5  # marks: the stepper without quadratures leaves them
+        stats = np.zeros(4, np.int64)
+        y_all = np.zeros((20000, 3))
+        done = steps(
+            quadratures, y, k, atol * 1e-6, np.zeros(4), np.zeros((4, 3)), stats,
+            sprung_ros2.cache(), 20000, 1e-4, y_all,
+        )  # fmt: skip
+        assert done == 20000
+        runs.append((y, stats, y_all))
+    (ya, sa, outa), (yb, sb, outb) = runs
+    np.testing.assert_array_equal(yb[:3], ya[:3])
+    np.testing.assert_array_equal(outb, outa)
+    np.testing.assert_array_equal(sb, sa)
+    assert sa[0] > 20000  # the run went through slips (steps inside periods)
+    assert (yb[3], yb[4]) == (1.25, -0.5)
+    assert ya[3] != 1.25 and ya[4] != -0.5
