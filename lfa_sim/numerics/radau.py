@@ -19,7 +19,8 @@ Error estimate and step control follow Hairer & Wanner (RADAU5): the
 embedded estimate ``(mu/h I - J)^{-1} (f0 + sum_i E_i Z_i / h)``, refined
 once after a rejection, the step factor ``0.9 (2k_max+1)/(2k_max+k)
 err^(-1/4)`` and Gustafsson's predictive controller; a step whose stage
-iteration contracted slowly does not grow by much (``THETA_GROW``).  Dense output is the
+iteration contracted slowly does not grow by much (``THETA_GROW``), and one whose iteration
+contracted at a rate above ``THETA_SHRINK`` is followed by a smaller one.  Dense output is the
 collocation polynomial (uniformly of order 3 + 1 within the step).
 """
 
@@ -69,6 +70,16 @@ THETA_GROW_MAX = 2.0
 # diverges): rejected steps 23% -> 11% on fig6 at rtol 1e-3 (fig10 20 um/s: 23% -> 9%), at
 # the same work for the same error over rtol 1e-2 to 1e-6 (right-hand sides against error).
 DYTH_GIVE_UP = 30.0
+# and the next step shrinks to THETA_SHRINK / theta when the accepted step's iteration contracted
+# at a rate theta above THETA_SHRINK (the rate grows about as the step).  On fig6 at rtol 1e-3
+# most of the rejections left (150 of 166, the rest 16 error tests) were iterations that failed
+# on the step after one that had converged at theta 0.3-0.45 in 6-10 iterations, at the same
+# step or nearly: approaching a slip the iteration's rate worsens from step to step.  Rejected
+# steps 11.8-14.2% -> 7.0-7.4% on fig6 at rtol 1e-3 (over round-off-sized changes of R), 21-23%
+# -> 9-10% at 1e-2 (6-7% -> 7-8% at 1e-4), fig10 at 1e-3 9-14% -> 7-10%; a few % more steps,
+# 4-9% fewer right-hand sides at 1e-2 and 1e-3, within 2% of the same at 1e-4 to 1e-6, errors
+# as before (tests, bench work-precision).
+THETA_SHRINK = 0.2
 jit = njit(cache=True, nogil=True, error_model="numpy")
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
@@ -388,6 +399,8 @@ def radau_integrate(
             # the stage iteration contracted slowly: a larger step would likely not converge
             # (at loose tolerances most rejections were such failures, not the error)
             factor = min(factor, max(1.0, THETA_GROW_MAX * THETA_GROW / theta))
+            if theta > THETA_SHRINK:
+                factor = min(factor, THETA_SHRINK / theta)  # >= 0.2: an accepted theta is < 0.99
         newton_failed = False
         h_old = h
         err_old = max(en, 1e-10)

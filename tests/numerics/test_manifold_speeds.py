@@ -52,7 +52,8 @@ def test_true_stick_on_the_reduced_tier_matches_a_tight_run():
 def test_radau_rejects_fewer_steps_at_loose_tolerance():
     # fig6 at rtol 1e-3: the stage iterations that failed after a step grew were 518 of 526
     # rejections (38% of the steps) before the growth was held by the contraction rate, and
-    # 23% were rejected while a pessimistic prediction abandoned iterations that converge
+    # 23% were rejected while a pessimistic prediction abandoned iterations that converge, and
+    # 11-14% (round-off moves it) while a step followed one whose iteration converged slowly
     p = Parameters(R=4e-6)
     tr = simulate(p, 7.2e-3, 28e-6, 20.0, model="reduced", rtol=1e-3)
     assert tr.stats["rejected"] / tr.stats["steps"] < 0.15
