@@ -274,3 +274,32 @@ def test_the_sprung_stepper_reuses_its_last_right_hand_side_only_where_it_holds(
     assert in_contact > n // 2
     saved = fresh._w.stats[S_RHS] - reuse._w.stats[S_RHS]
     assert saved >= 0.9 * in_contact
+
+
+def test_the_tick_loop_inlines_every_instrument_kernel_it_calls():
+    # a kernel the loop calls as a function of its own is compiled with the flags of whichever
+    # caller compiles it first; compiled from Python first, it made the loop compiled (and
+    # cached) after it about 25% slower.  Inlined, the loop's code does not depend on that.
+    import inspect
+
+    from numba.core.registry import CPUDispatcher
+
+    from lfa_sim.engine import ticks as T
+
+    called = {}
+    for name in T.ticks.py_func.__code__.co_names:
+        obj = getattr(T, name, None)
+        if isinstance(obj, CPUDispatcher):
+            called[name] = obj
+    instrument = {
+        n: d
+        for n, d in called.items()
+        if inspect.getmodule(d.py_func).__name__.startswith("lfa_sim.instrument")
+    }
+    assert {"pi_step", "biquad", "adc", "scurve_and_slope", "inverse_scurve_and_slope", "piezo_step"} <= set(
+        instrument
+    )
+    not_inlined = sorted(n for n, d in instrument.items() if d.targetoptions.get("inline") != "always")
+    assert not_inlined == []
+    # and what they call in turn
+    assert T.piezo_step.py_func.__globals__["piezo_output"].targetoptions.get("inline") == "always"

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..quantity import quantity
-from ._jit import kernel
+from ._jit import kernel_inline
 
 # state slots
 C_INTEGRAL = 0  # integrator state (N)
@@ -63,7 +63,7 @@ class FeedbackLoop:
         return cp
 
 
-@kernel
+@kernel_inline
 def pi_step(state, error, cp, dt):
     """One controller update; returns ``(command (m), limited)``."""
     integ = state[C_INTEGRAL] + error * (dt / cp[LOOP_TI])  # the constants' quotient off the error's path
@@ -84,7 +84,7 @@ def pi_step(state, error, cp, dt):
     return out, limited
 
 
-@kernel
+@kernel_inline
 def pi_bumpless(state, error, command, gain):
     """Take over from another source at ``command`` (m) without a jump."""
     state[C_INTEGRAL] = command / gain - error

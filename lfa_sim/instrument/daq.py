@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..quantity import quantity
-from ._jit import kernel
+from ._jit import kernel, kernel_inline
 
 # slots of the packed settings (Acquisition.pack)
 DQ_B0 = 0  # the anti-alias biquad: y = b0 x + s0; s0 = b1 x - a1 y + s1; s1 = b2 x - a2 y
@@ -73,7 +73,7 @@ class Acquisition:
         return dq
 
 
-@kernel
+@kernel_inline
 def biquad(x, c, state, j):
     """One step of filter ``j`` (direct form II transposed); its state is ``state[2j:2j+2]``."""
     i = 2 * j
@@ -92,7 +92,7 @@ def biquad_settle(x, c, state, j):
     state[i] = c[DQ_B1] * x - c[DQ_A1] * x + state[i + 1]
 
 
-@kernel
+@kernel_inline
 def adc(v, bits, full_range):
     """``(code_voltage, over_range)``: ``v`` quantised to the ADC's steps (V)."""
     n = 2.0**bits

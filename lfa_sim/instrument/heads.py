@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from ..quantity import quantity
-from ._jit import kernel
+from ._jit import kernel, kernel_inline
 
 #: a signal above this fraction of the peak voltage is flagged as near the peak
 NEAR_PEAK = 0.98
@@ -85,7 +85,7 @@ def scurve(d, sensitivity, peak):
     return sensitivity * d * math.exp(-0.5 * r * r)
 
 
-@kernel
+@kernel_inline
 def scurve_and_slope(d, sensitivity, peak):
     """``(V(d), dV/dd)`` (V, V/m)."""
     r = d * (1.0 / peak)
@@ -103,7 +103,7 @@ def inverse_scurve(v, sensitivity, peak, guess=0.0):
     return inverse_scurve_and_slope(v, sensitivity, peak, guess)[0]
 
 
-@kernel
+@kernel_inline
 def inverse_scurve_and_slope(v, sensitivity, peak, guess=0.0):
     """``(d, dV/dd)``: :func:`inverse_scurve`, and the curve's slope (V/m) at the last
     Newton iterate, within a millionth of the peak of ``d`` (0 at or past a peak).

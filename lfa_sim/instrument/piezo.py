@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..quantity import quantity
-from ._jit import kernel
+from ._jit import kernel, kernel_inline
 
 # state slots
 P_U = 0  # extension of the linear part (m)
@@ -90,7 +90,7 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@kernel_inline
 def piezo_step(state, command, pv):
     """Advance the piezo over one sample period; returns ``(extension, at_end_stop)``."""
     u = state[P_U]
@@ -110,7 +110,7 @@ def piezo_step(state, command, pv):
     return piezo_output(state, pv)
 
 
-@kernel
+@kernel_inline
 def piezo_output(state, pv):
     """Extension (m) with creep and hysteresis, kept on the end stops; ``(u, at_stop)``."""
     u = state[P_U]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..quantity import quantity
-from ._jit import kernel
+from ._jit import kernel_inline
 
 # state slots
 S_POSITION = 0  # m
@@ -54,7 +54,7 @@ class Stage:
         return []
 
 
-@kernel
+@kernel_inline
 def stage_step(state, target, acceleration, dt, travel):
     """Advance over one sample period; returns ``(mean speed over the period, at_limit)``."""
     v = state[S_SPEED]
