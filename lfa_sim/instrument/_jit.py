@@ -18,8 +18,9 @@ def kernel(fn):
 def kernel_inline(fn):
     """As :func:`kernel`, but inlined into its compiled callers (numba's IR inlining): the tick
     loop's kernels.  Called from another compiled function, a plain kernel is a function of its
-    own, compiled with the flags of whichever caller compiled it first; compiled from Python
-    first (a test, the loop's linearisation, a calibration), it made the tick loop compiled
-    after it, and cached, about 25% slower (fig6: 330-360 against 250-260 ns per tick).
+    own, and the loop's code then depended on whether it had been compiled before the loop in
+    the same process: compiled from Python first (a test, the loop's linearisation, a
+    calibration), it made the tick loop compiled after it, and cached for every later run,
+    about 25% slower (fig6: 330-360 against 250-260 ns per tick).
     Inlined, the loop's code is the same whatever ran before it.  Still cached for Python."""
     return njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
