@@ -278,7 +278,7 @@ def test_the_sprung_stepper_reuses_its_last_right_hand_side_only_where_it_holds(
 
 def test_the_tick_loop_inlines_every_instrument_kernel_it_calls():
     # a kernel the loop calls as a function of its own, compiled from Python before the loop in
-    # the same process, made the loop compiled (and cached) after it about 25% slower.
+    # the same process, made the loop compiled (and cached) after it about 20-25% slower.
     # Inlined, the loop's code does not depend on what ran before it.
     import inspect
 

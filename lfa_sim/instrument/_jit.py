@@ -21,6 +21,7 @@ def kernel_inline(fn):
     own, and the loop's code then depended on whether it had been compiled before the loop in
     the same process: compiled from Python first (a test, the loop's linearisation, a
     calibration), it made the tick loop compiled after it, and cached for every later run,
-    about 25% slower (fig6: 330-360 against 250-260 ns per tick).
+    about 20-25% slower (fig6, from a cache the instrument tests had filled: 313-326 against
+    254-271 ns per tick over nine processes).
     Inlined, the loop's code is the same whatever ran before it.  Still cached for Python."""
     return njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
