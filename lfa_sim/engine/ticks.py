@@ -153,6 +153,12 @@ def quiet_noise() -> Noise:
 EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
 
+#: the stepper's choice by type (:func:`_contact_step`, :func:`_fresh_jacobian`) is compiled as a
+#: function of its own, which the compiler inlines: numba's own inlining of an overload into
+#: the loop cost 0.5-0.7 s of its first compile (about 6%) and gave the same code
+_OVERLOAD_OPTIONS = {"nogil": True, "error_model": "numpy", "_nrt": False}
+
+
 def _contact_step(
     wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
     f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
@@ -168,7 +174,7 @@ def _contact_step(
     raise NotImplementedError("compiled only: called from the tick loop")
 
 
-@overload(_contact_step, inline="always")
+@overload(_contact_step, jit_options=_OVERLOAD_OPTIONS)
 def _contact_step_typed(
     wc, tier, y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats,
     f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,
@@ -208,11 +214,12 @@ def _generic_period(
     return status, h, ko
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@njit(nogil=True, error_model="numpy", _nrt=False)
 def _sprung_period(y, t, dt, t_sub, y_sub, k, rtol, atol, h, u_end, stats, wc):
     """The sprung tier's ROS2 over one period: ``(status, h, points done)``.  Compiled apart
     from the tick loop (inlined, it doubles the loop's first compile) and without reference
-    counts (a count per array argument and call costs more than the step's arithmetic).
+    counts (a count per array argument and call costs more than the step's arithmetic); not
+    cached itself, as :func:`~lfa_sim.numerics.sprung_ros2.sprung_ros2`: the loop is.
     Without the work and dissipation quadratures: nothing the loop computes reads them."""
     status, h, ko, _ = sprung_ros2(
         y, t, t + dt, t_sub, y_sub, k, rtol, atol, h, dt, 1000000, stats, wc, u_end, False
@@ -225,7 +232,7 @@ def _fresh_jacobian(wc, jstate):
     raise NotImplementedError("compiled only: called from the tick loop")
 
 
-@overload(_fresh_jacobian, inline="always")
+@overload(_fresh_jacobian, jit_options=_OVERLOAD_OPTIONS)
 def _fresh_jacobian_typed(wc, jstate):
     if isinstance(wc, types.NoneType):
 
@@ -262,7 +269,8 @@ def ticks(
 
     The arguments are the fields of :data:`State`, :data:`Settings`, :data:`Work` and
     :data:`Noise` in their order (:func:`advance` passes them; separate arrays compile to a
-    faster loop than tuples of them), then ``out``.  Returns the number of samples done (``n``
+    faster loop than tuples of them; for ``rng``, the generator's ``bit_generator``), then
+    ``out``.  Returns the number of samples done (``n``
     unless the contact integration failed: then ``md[MD_STATUS]`` says why).
 
     The heads' noise is drawn here, at the start of each period, from the generator itself:
@@ -568,18 +576,13 @@ def replay_contact(
     return n
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def ticks_entry(*args):
-    """:func:`ticks`, entered from Python through a function with numba's reference counts:
-    an entry without them never gives back what it took to hold the noise's generator
-    (about 100 bytes a call, found by ``bench realtime``'s memory check).  The counts are
-    taken once a block here, not in the loop."""
-    return ticks(*args)
-
-
 def advance(n, s: State, c: Settings, w: Work, noise: Noise, out) -> int:
-    """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done."""
-    return ticks_entry(n, *s, *c, *w, *noise, out)
+    """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done.  The
+    loop is handed the noise generator's bit generator: numba unboxes the generator itself
+    with a reference count, which a loop compiled without them never gives back (about 50
+    bytes a call), and the loop entered through a function with them compiled 0.5-0.7 s
+    longer (it compiled the loop's machine code twice)."""
+    return ticks(n, *s, *c, *w, noise.rng.bit_generator, *noise[1:], out)
 
 
 __all__ = ["ticks", "advance", "quiet_noise", "State", "Settings", "Work", "Noise"]

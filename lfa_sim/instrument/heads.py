@@ -27,6 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+# numpy's ziggurat on a bit generator, the function numba compiles ``Generator.standard_normal()``
+# to: the compiled code is handed the generator's bit generator, which numba unboxes without
+# a reference count (the generator it unboxes with one, which a loop compiled without them
+# never gives back)
+from numba.np.random.distributions import random_standard_normal
+
 from ..quantity import quantity
 from ._jit import kernel, kernel_inline
 
@@ -182,10 +188,11 @@ def pack_noise(heads, sample_rate: float, rng: np.random.Generator):
 
 
 @njit(nogil=True, error_model="numpy", inline="always")
-def noise_sample(rng, nz, ns, rows, h):
-    """The next sample of head ``h``'s noise (m), drawn from the generator ``rng`` in the
-    compiled code (the tick loop's, between its other work): the white noise, the 1/f rows'
-    redraw, then the drift's step, each a standard normal if its level is above zero.
+def noise_sample(bits, nz, ns, rows, h):
+    """The next sample of head ``h``'s noise (m), drawn from ``bits``, a seeded generator's
+    ``bit_generator`` (each draw is the generator's ``standard_normal()``), in the compiled
+    code (the tick loop's, between its other work): the white noise, the 1/f rows' redraw,
+    then the drift's step, each a standard normal if its level is above zero.
 
     1/f: Voss-McCartney, row ``r`` is redrawn every ``2^(r+1)`` samples (the trailing zeros of
     the sample count), and the sum of the rows is ~1/f.  Drift: a random walk.
@@ -193,7 +200,7 @@ def noise_sample(rng, nz, ns, rows, h):
     v = 0.0
     white = nz[h, NZ_WHITE]
     if white > 0.0:
-        v = white * rng.standard_normal()
+        v = white * random_standard_normal(bits)
     sigma = nz[h, NZ_SIGMA]
     if sigma > 0.0:
         count = int(ns[h, NS_COUNT]) + 1
@@ -203,34 +210,33 @@ def noise_sample(rng, nz, ns, rows, h):
         while (count & 1) == 0 and r < n_rows - 1:
             count >>= 1
             r += 1
-        new = sigma * rng.standard_normal()
+        new = sigma * random_standard_normal(bits)
         total = ns[h, NS_PINK] + new - rows[h, r]
         rows[h, r] = new
         ns[h, NS_PINK] = total
         v += total
     drift = nz[h, NZ_DRIFT]
     if drift > 0.0:
-        walk = ns[h, NS_WALK] + drift * rng.standard_normal()
+        walk = ns[h, NS_WALK] + drift * random_standard_normal(bits)
         ns[h, NS_WALK] = walk
         v += walk
     return v
 
 
-@kernel
-def noise_block(rng, nz, ns, rows, out):
+def noise_block(rng: np.random.Generator, nz, ns, rows, out):
     """The next ``out.shape[0]`` samples of every head's noise into ``out[:, h]`` (m), in the
-    tick loop's order: each sample, head by head."""
-    _noise_loop(rng, nz, ns, rows, out)
+    tick loop's order: each sample, head by head; drawn from ``rng``."""
+    _noise_loop(rng.bit_generator, nz, ns, rows, out)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _noise_loop(rng, nz, ns, rows, out):
-    """:func:`noise_block`'s loop, compiled without reference counts as the tick loop is:
-    with them, each use of the generator counts it in and out (fig6's two heads: 130 against
-    30 ns per sample).  Entered through :func:`noise_block`, which holds the generator."""
+def _noise_loop(bits, nz, ns, rows, out):
+    """:func:`noise_block`'s loop, compiled without reference counts as the tick loop is
+    (with them, each draw counted the generator in and out: fig6's two heads, 130 against
+    30 ns per sample)."""
     for i in range(out.shape[0]):
         for h in range(nz.shape[0]):
-            out[i, h] = noise_sample(rng, nz, ns, rows, h)
+            out[i, h] = noise_sample(bits, nz, ns, rows, h)
 
 
 class HeadNoise:

@@ -106,7 +106,7 @@ def _invert_w(gh, wc):
     return True
 
 
-@jit_inline
+@njit(nogil=True, error_model="numpy", _nrt=False)
 def sprung_ros2(
     y, t0, t1, t_out, y_out, p, rtol, atol, h, hmax, max_steps, stats, wc, u_end=math.nan, quadratures=True
 ):
@@ -118,9 +118,14 @@ def sprung_ros2(
     right-hand side.
 
     ``quadratures``: False leaves ``W`` and ``D`` where they are and skips their stages (the
-    tick loop, which reads neither: about 5 ns of a 95 ns step in stick).  A constant where
-    this is inlined, so that the compiler drops their arithmetic; ``(x1, x2, z)``, the step
-    control and the dense output are the same either way (tests).
+    tick loop, which reads neither: about 5 ns of a 95 ns step in stick); ``(x1, x2, z)``, the
+    step control and the dense output are the same either way (tests).
+
+    A function of its own, not inlined into its caller: numba's inlining copies a function's
+    code block by block, which for this one cost 0.6 s of the tick loop's first compile.  Not
+    cached: the tick loop is, with this compiled into it, and a callee loaded from the cache
+    when its caller is compiled made the loop slower (see ``instrument._jit``).  Without
+    reference counts: it only reads and writes the arrays it is given.
     """
     x1 = y[0]
     x2 = y[1]

@@ -53,6 +53,21 @@ def test_head_noise_levels_and_reproducibility():
     assert np.std(fast) == pytest.approx(20e-9, rel=0.02)  # constant density
 
 
+def test_head_noise_is_the_generators_own_standard_normal_stream():
+    # the compiled draws take the generator's bit generator (numba's ziggurat on it): the
+    # white noise must be numpy's Generator.standard_normal() from the same seed, draw by draw,
+    # after the 1/f rows pack_noise draws first (one per octave, drawn even at level 0)
+    h = heads.FocusErrorHead(pink_noise=0.0, drift=0.0)
+    noise = heads.HeadNoise(h, 10e3, np.random.default_rng(7))
+    n_rows = noise.rows.shape[1]
+    a = noise.block(50_000)
+    rng = np.random.default_rng(7)
+    rng.standard_normal(n_rows)
+    np.testing.assert_array_equal(a, h.white_noise * rng.standard_normal(50_000))
+    # and the generator it was handed moved on by as many draws
+    assert noise.rng.standard_normal() == rng.standard_normal()
+
+
 def test_pink_noise_falls_as_one_over_f():
     h = heads.FocusErrorHead(white_noise=0.0, drift=0.0, pink_noise=1e-9)
     rate = 1e3
