@@ -81,7 +81,7 @@ def test_a_speed_only_law_takes_two_files(tmp_path):
     edit(params, "    v[I_LAW] = law\n", "    v[I_TS] = p.tanh_speed\n")
     # material.py: a code, the kernels' branches, the numpy forms, the registry entry
     edit(material, "ARCTAN = 1\n", "TANH = 2\n")
-    edit(material, "I_VC, LAW_CHOICES", ", I_TS")
+    edit(material, "I_VISC, LAW_CHOICES", ", I_TS")
     edit(
         material,
         "    if law == BINGHAM:\n        if v > 0.0:",

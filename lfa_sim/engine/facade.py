@@ -201,7 +201,7 @@ class Engine:
         wc = None if (rsf or nominal.loop.ideal) else sprung_cache()
         self._w = Work(
             stats=np.zeros(N_STATS, np.int64), wc=wc, t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
-            sub=np.zeros((3, q)),
+            sub=np.zeros((5, q)),
             f0=f0, f1=f1, k1=k1, k2=k2, u=u, ynew=ynew, ft=ft, J=J, M=M, piv=piv, jstate=jstate,
         )  # fmt: skip
         self.seq = 0

@@ -138,7 +138,8 @@ State = namedtuple("State", "y es md pz ctl stg filt")
 #: what a run is set up with: the kernel vector, each component's packed settings, the engine's
 Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
 #: scratch arrays and counters: the stepper's caches, the contact's analog points of one period
-#: (``t_sub``, ``y_sub``) and the heads' (``sub``: deflections dx, dz and the extension, by row)
+#: (``t_sub``, ``y_sub``) and the heads' (``sub``: deflections dx, dz and the extension, by row;
+#: then each point's time after the period's start and its fraction of the period)
 Work = namedtuple("Work", "stats wc t_sub y_sub sub f0 f1 k1 k2 u ynew ft J M piv jstate")
 #: the heads' noise: the seeded generator, each head's settings, state and 1/f rows (0 lateral,
 #: 1 normal; see :func:`~lfa_sim.instrument.heads.pack_noise`), drawn inside the loop
@@ -306,6 +307,13 @@ def ticks(
     sub_dx = sub[0]
     sub_dz = sub[1]
     sub_e = sub[2]
+    # the analog points' times after the period's start and their fractions of it, the same
+    # for every period: divided out once a block instead of twice a point every period
+    sub_dt = sub[3]
+    sub_th = sub[4]
+    for j in range(q):
+        sub_dt[j] = (j + 1) * dt / q
+        sub_th[j] = (j + 1.0) / q
     if ideal:
         k[I_FN] = setpoint  # the reduced tier holds the loop's setpoint
     # the true heads make the signals, the nominal ones read them
@@ -369,7 +377,7 @@ def ticks(
         k[I_TA] = t
         k[I_VS] = v_mean
         for j in range(q):
-            t_sub[j] = t + (j + 1) * dt / q
+            t_sub[j] = t + sub_dt[j]
         contact = md[MD_CONTACT] == 1
         if rigid:
             # a rigid reference sample with a lateral stop at stage position 0: no
@@ -429,7 +437,7 @@ def ticks(
         z_last = 0.0
         e_last = e_new
         for j in range(q):
-            th = (j + 1.0) / q
+            th = sub_th[j]
             e_j = e_old + th * (e_new - e_old)
             if rigid:
                 dx = x_b - (1.0 - th) * v_mean * dt  # the stage against the stop

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ._jit import kernel
-from .parameters import I_C, I_R
+from .parameters import I_C, I_R, I_SQRT_2R
 
 
 def hertz_depth(normal_force, R, E_star):
@@ -58,7 +58,7 @@ def friction_area_k(z, p):
     if z <= 0.0:
         return 0.0
     R = p[I_R]
-    return (4.0 / 3.0) * math.sqrt(2.0 * R) * z * math.sqrt(z) + p[I_C] * 2.0 * math.pi * R * z
+    return (4.0 / 3.0) * p[I_SQRT_2R] * z * math.sqrt(z) + p[I_C] * 2.0 * math.pi * R * z
 
 
 @kernel
@@ -67,4 +67,4 @@ def friction_area_slope_k(z, p):
     if z <= 0.0:
         return 0.0
     R = p[I_R]
-    return 2.0 * math.sqrt(2.0 * R) * math.sqrt(z) + p[I_C] * 2.0 * math.pi * R
+    return 2.0 * p[I_SQRT_2R] * math.sqrt(z) + p[I_C] * 2.0 * math.pi * R

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import kernel, kernel_inline
-from .parameters import I_ETA, I_L, I_LAW, I_SIGMA0, I_VC, LAW_CHOICES, RATE_STATE_LAWS
+from .parameters import I_ATAN_K, I_LAW, I_SIGMA0, I_VISC, LAW_CHOICES, RATE_STATE_LAWS
 
 BINGHAM = 0
 ARCTAN = 1
@@ -86,11 +86,11 @@ def stress(v, p):
     resolved by the caller, see :func:`speed_for_stress`).
     """
     sigma0 = p[I_SIGMA0]
-    visc = p[I_ETA] / p[I_L]
+    visc = p[I_VISC]
     law = p[I_LAW]
     if law == ARCTAN:
         # the constants' quotients off the state's path: v times them, not v over them
-        return (2.0 / math.pi) * sigma0 * atan(v * (0.5 * math.pi / p[I_VC])) + visc * v
+        return (2.0 / math.pi) * sigma0 * atan(v * p[I_ATAN_K]) + visc * v
     if law == BINGHAM:
         if v > 0.0:
             return sigma0 + visc * v
@@ -103,10 +103,10 @@ def stress(v, p):
 @kernel
 def stress_slope(v, p):
     """``d sigma_x / d v`` (Pa s/m) at sliding speed ``v`` (m/s)."""
-    visc = p[I_ETA] / p[I_L]
+    visc = p[I_VISC]
     law = p[I_LAW]
     if law == ARCTAN:
-        a = 0.5 * math.pi / p[I_VC]
+        a = p[I_ATAN_K]
         return (2.0 / math.pi) * p[I_SIGMA0] * a / (1.0 + (a * v) ** 2) + visc
     if law == BINGHAM:
         return visc
@@ -117,7 +117,7 @@ def stress_slope(v, p):
 def branch_speed(s, p, direction):
     """A set-valued law's slip branch: the speed carrying stress ``s`` while sliding in
     ``direction`` (+1 or -1), unclipped (it crosses zero where the slip ends) (m/s)."""
-    visc = p[I_ETA] / p[I_L]
+    visc = p[I_VISC]
     if direction > 0:
         return (s - yield_stress(p)) / visc
     return (s + yield_stress(p)) / visc
@@ -155,7 +155,7 @@ def speed_for_stress(s, p, guess=-1.0):
     magnitude, m/s) warm-starts it when it lies in the bracket.
     """
     sigma0 = p[I_SIGMA0]
-    visc = p[I_ETA] / p[I_L]
+    visc = p[I_VISC]
     law = p[I_LAW]
     if law == BINGHAM:  # the set-valued law: stick within the yield stress
         if s > sigma0:
@@ -174,7 +174,7 @@ def speed_for_stress(s, p, guess=-1.0):
     lo = max(0.0, (target - sigma0) / visc)
     hi = target / visc
     v = 0.5 * (lo + hi)
-    a = 0.5 * math.pi / p[I_VC]
+    a = p[I_ATAN_K]
     v0 = -1.0
     if target < sigma0:
         # the best start when the yield part dominates: invert the arctan alone
@@ -207,7 +207,7 @@ def speed_for_stress(s, p, guess=-1.0):
 @kernel_inline
 def _smooth_speed(target, p, guess):
     """Any smooth increasing law: Newton within the bracket ``[(s - sigma0) / visc, s / visc]``."""
-    visc = p[I_ETA] / p[I_L]
+    visc = p[I_VISC]
     lo = max(0.0, (target - p[I_SIGMA0]) / visc)
     hi = target / visc
     v = guess if lo < guess < hi else 0.5 * (lo + hi)

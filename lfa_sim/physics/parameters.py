@@ -11,6 +11,7 @@ The compiled kernels take the same numbers packed into a flat float64 vector
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -51,7 +52,16 @@ I_RS_DC = 22  # its critical slip distance (m)
 I_RS_B2 = 23  # b of the second state variable (1; 0: one state variable)
 I_RS_DC2 = 24  # its critical slip distance (m)
 I_RS_V0 = 25  # reference speed (m/s)
-N_KERNEL = 26
+# quotients of the parameters above, which the kernels' right-hand sides would otherwise divide
+# out at every evaluation (a division or a square root each, five to a right-hand side), each
+# the same expression as it was in line, so that every result is the same to the bit
+I_VISC = 26  # eta / L, the film's viscous stress per speed (Pa s/m)
+I_FLUIDITY = 27  # L / eta (m/(Pa s))
+I_ATAN_K = 28  # 0.5 pi / v_c, the arctan law's argument per speed (s/m)
+I_SQRT_2R = 29  # sqrt(2 R) (m^0.5)
+I_INV_2PIR = 30  # 1 / (2 pi R) (1/m)
+I_INV_M = 31  # 1 / m (1/kg)
+N_KERNEL = 32
 
 
 @dataclass(frozen=True)
@@ -156,6 +166,12 @@ def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: i
     v[I_RS_B2] = p.b2
     v[I_RS_DC2] = p.d_c2
     v[I_RS_V0] = p.v_ref
+    v[I_VISC] = v[I_ETA] / v[I_L]
+    v[I_FLUIDITY] = v[I_L] / v[I_ETA]
+    v[I_ATAN_K] = 0.5 * math.pi / v[I_VC]
+    v[I_SQRT_2R] = math.sqrt(2.0 * v[I_R])
+    v[I_INV_2PIR] = 1.0 / (2.0 * math.pi * v[I_R])
+    v[I_INV_M] = 1.0 / v[I_M]
     if not np.all(np.isfinite(v)):
         raise ValueError("kernel parameters must be finite")
     return v

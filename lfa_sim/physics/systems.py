@@ -41,20 +41,22 @@ from ._jit import kernel, kernel_inline
 from .contact import friction_area_k, friction_area_slope_k
 from .material import speed_for_stress, stress, stress_slope
 from .parameters import (
-    I_ETA,
+    I_FLUIDITY,
     I_FN,
+    I_INV_2PIR,
+    I_INV_M,
     I_KL,
     I_KLL,
     I_KLN,
     I_KNL,
     I_KNN,
-    I_L,
     I_M,
     I_R,
     I_SIGMA0,
     I_TA,
     I_U0,
     I_UDOT,
+    I_VISC,
     I_VS,
     I_Z0,
 )
@@ -90,7 +92,7 @@ def full_rates(x1, x2, z, zd, p):
     fz = 0.0
     if z > 0.0:
         R2 = 2.0 * math.pi * p[I_R]
-        visc = p[I_ETA] / p[I_L]
+        visc = p[I_VISC]
         fz = R2 * ((p[I_SIGMA0] + visc * zd) * z + visc * abs(v) * (z - p[I_Z0]))
     return x2, (-p[I_KL] * x1 - s * area) / m, zd, (p[I_FN] - fz) / m, -p[I_KL] * x1 * p[I_VS], s * area * v
 
@@ -117,7 +119,7 @@ def full_jac(t, y, p, out):
     out[2, 3] = 1.0
     if z > 0.0:
         R2 = 2.0 * math.pi * p[I_R]
-        visc = p[I_ETA] / p[I_L]
+        visc = p[I_VISC]
         out[3, 1] = -R2 * visc * sign(v) * (z - p[I_Z0]) / m
         out[3, 2] = -R2 * (p[I_SIGMA0] + visc * zd + visc * abs(v)) / m
         out[3, 3] = -R2 * visc * z / m
@@ -133,7 +135,7 @@ def depth_rate_at(v, z, fn, p):
         return 0.0
     z = max(z, Z_FLOOR)
     iz = 1.0 / z  # one quotient on the state's path, not two
-    plastic = (p[I_L] / p[I_ETA]) * (fn * (1.0 / (2.0 * math.pi * p[I_R])) * iz - p[I_SIGMA0])
+    plastic = p[I_FLUIDITY] * (fn * p[I_INV_2PIR] * iz - p[I_SIGMA0])
     return -abs(v) * (1.0 - p[I_Z0] * iz) + plastic
 
 
@@ -150,7 +152,7 @@ def landing_drive(v, p):
     Positive: a tip at the surface is drawn into the film (landing);
     negative or zero: a tip at the surface stays out of contact.
     """
-    return abs(v) * p[I_Z0] + (p[I_L] / p[I_ETA]) * p[I_FN] / (2.0 * math.pi * p[I_R])
+    return abs(v) * p[I_Z0] + p[I_FLUIDITY] * p[I_FN] / (2.0 * math.pi * p[I_R])
 
 
 @kernel
@@ -188,9 +190,7 @@ def reduced_jac(t, y, p, out):
     if z > 0.0:
         out[2, 1] = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
     if z > Z_FLOOR:
-        out[2, 2] = -abs(v) * p[I_Z0] / (z * z) - (p[I_L] / p[I_ETA]) * p[I_FN] / (
-            2.0 * math.pi * p[I_R] * z * z
-        )
+        out[2, 2] = -abs(v) * p[I_Z0] / (z * z) - p[I_FLUIDITY] * p[I_FN] / (2.0 * math.pi * p[I_R] * z * z)
 
 
 # ----------------------------------------------------------------------------
@@ -234,7 +234,7 @@ def quasistatic_jac(t, y, p, out):
     dv_ds = 0.0
     if v != 0.0:
         dv_ds = 1.0 / stress_slope(v, p)
-    elif stress_slope(0.0, p) > p[I_ETA] / p[I_L]:
+    elif stress_slope(0.0, p) > p[I_VISC]:
         # smooth law: finite slope through zero
         dv_ds = 1.0 / stress_slope(0.0, p)
     fl = -p[I_KL] * x1
@@ -243,7 +243,7 @@ def quasistatic_jac(t, y, p, out):
     dz_dv = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
     dz_dz = 0.0
     if z > Z_FLOOR:
-        dz_dz = -abs(v) * p[I_Z0] / (z * z) - (p[I_L] / p[I_ETA]) * p[I_FN] / (2.0 * math.pi * p[I_R] * z * z)
+        dz_dz = -abs(v) * p[I_Z0] / (z * z) - p[I_FLUIDITY] * p[I_FN] / (2.0 * math.pi * p[I_R] * z * z)
     out[0, 0] = dv_dx1
     out[0, 1] = dv_dz
     out[1, 0] = dz_dv * dv_dx1
@@ -278,7 +278,7 @@ def sprung_rates(t, x1, x2, z, p):
     v = x2 + p[I_VS]
     fn, fl = sprung_forces(t, x1, z, p)
     ff = stress(v, p) * friction_area_k(z, p)
-    return x2, (fl - ff) * (1.0 / p[I_M]), depth_rate_at(v, z, fn, p), fn, fl, ff
+    return x2, (fl - ff) * p[I_INV_M], depth_rate_at(v, z, fn, p), fn, fl, ff
 
 
 @kernel_inline
@@ -296,7 +296,7 @@ def sprung_jacobian(t, x1, x2, z, p):
         j21 = -sign(v) * (1.0 - p[I_Z0] / max(z, Z_FLOOR))
     if z > Z_FLOOR:
         fn, _ = sprung_forces(t, x1, z, p)
-        c = (p[I_L] / p[I_ETA]) / (2.0 * math.pi * p[I_R] * z)
+        c = p[I_FLUIDITY] / (2.0 * math.pi * p[I_R] * z)
         j20 = -c * p[I_KNL]
         j22 = -abs(v) * p[I_Z0] / (z * z) - c * p[I_KNN] - c * fn / z
     return j10, j11, j12, j20, j21, j22
@@ -308,5 +308,5 @@ def sprung_time_derivative(z, p):
     udot = p[I_UDOT]
     dz = 0.0
     if z > Z_FLOOR:
-        dz = (p[I_L] / p[I_ETA]) * p[I_KNN] * udot / (2.0 * math.pi * p[I_R] * z)
+        dz = p[I_FLUIDITY] * p[I_KNN] * udot / (2.0 * math.pi * p[I_R] * z)
     return p[I_KLN] * udot / p[I_M], dz
