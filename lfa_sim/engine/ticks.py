@@ -155,8 +155,9 @@ EXP_MINUS_HALF = math.exp(-0.5)  # the S-curve's peak is S w e^-1/2
 
 
 #: the stepper's choice by type (:func:`_contact_step`, :func:`_fresh_jacobian`) is compiled as a
-#: function of its own, which the compiler inlines: numba's own inlining of an overload into
-#: the loop cost 0.5-0.7 s of its first compile (about 6%) and gave the same code
+#: function of its own, which LLVM inlines (no call to it is left in the loop's code): numba's
+#: own inlining of an overload into the loop cost about 0.5 s of its first compile (medians of
+#: eight compiles, about 6%), for results the same to the bit and a loop no faster
 _OVERLOAD_OPTIONS = {"nogil": True, "error_model": "numpy", "_nrt": False}
 
 
@@ -588,8 +589,8 @@ def advance(n, s: State, c: Settings, w: Work, noise: Noise, out) -> int:
     """:func:`ticks` on the named tuples: ``n`` samples into ``out``; the samples done.  The
     loop is handed the noise generator's bit generator: numba unboxes the generator itself
     with a reference count, which a loop compiled without them never gives back (about 50
-    bytes a call), and the loop entered through a function with them compiled 0.5-0.7 s
-    longer (it compiled the loop's machine code twice)."""
+    bytes a call), and the loop entered through a function with them compiled about 0.65 s
+    longer (medians of six compiles: that function made the loop's machine code a second time)."""
     return ticks(n, *s, *c, *w, noise.rng.bit_generator, *noise[1:], out)
 
 
