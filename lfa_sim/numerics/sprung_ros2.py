@@ -35,7 +35,8 @@ from .toolbox import (
 )
 
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
-jit = njit(cache=True, nogil=True, error_model="numpy")
+# not cached, as the stepper that calls it (below): both are compiled into the cached tick loop
+jit = njit(nogil=True, error_model="numpy")
 
 # slots of the cache ``wc``: J (7 nonzeros of the physical block, 5 of the quadrature rows),
 # W^-1 (9), then the Jacobian's age and the h of W^-1, as ros2's jstate; then the right-hand
