@@ -307,20 +307,13 @@ class LFA:
         self._stop_heartbeat.clear()
         token = self._token
 
-        def beat():
-            s = self._connect()
-            try:
-                while not self._stop_heartbeat.wait(period):
-                    try:
-                        self.request("lease", value="renew", sock=s, token=token)
-                    except LFAError as exc:
-                        self._lease_lost = f"the control lease was lost: {exc}"
-                        return
-            finally:
-                s.close(linger=0)
+        def renew(sock):
+            self.request("lease", value="renew", sock=sock, token=token)
 
-        self._heartbeat = threading.Thread(target=beat, name="lfa-heartbeat", daemon=True)
-        self._heartbeat.start()
+        def lost(why):
+            self._lease_lost = why
+
+        self._heartbeat = heartbeat(self._connect, renew, period, self._stop_heartbeat, lost)
 
     def wait_for(self, state: str, timeout: float = 60.0, poll: float = 0.02):
         """Block until the instrument reports ``state``; raise on a fault, a lost lease or a timeout."""
@@ -542,6 +535,31 @@ class LFA:
                 raise InstrumentFault(f"a fault latched during the acquisition: {self.read('fault')}")
             if state is not None and state != state0[0] and not allow_state_change:
                 raise StateChanged(f"the instrument went from {state0[0]} to {state} during the acquisition")
+
+
+def heartbeat(connect, renew, period: float, stop: threading.Event, lost) -> threading.Thread:
+    """Renew a control lease every ``period`` s from a thread of its own, over a socket of its
+    own (``connect()``), until ``stop`` is set; ``lost(why)`` once if a renewal is refused.
+
+    A thread, not a task of an event loop: nothing the caller's loop does (a document callback
+    that blocks it for seconds, a slow writer) can delay a renewal past the lease time.
+    """
+
+    def beat():
+        s = connect()
+        try:
+            while not stop.wait(period):
+                try:
+                    renew(s)
+                except LFAError as exc:
+                    lost(f"the control lease was lost: {exc}")
+                    return
+        finally:
+            s.close(linger=0)
+
+    t = threading.Thread(target=beat, name="lfa-heartbeat", daemon=True)
+    t.start()
+    return t
 
 
 class _nolock:

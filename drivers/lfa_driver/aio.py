@@ -3,7 +3,10 @@
 
 One DEALER socket; a reader task hands each reply to the coroutine that waits for its id, so
 any number of coroutines may ask at once.  ``control()`` is an async context manager, shared by
-concurrent and nested users (one lease, renewed by a heartbeat task, released by the last).
+concurrent and nested users (one lease, released by the last); ``acquire_control()`` and
+``release_control()`` are its two halves, counted.  The lease's heartbeat is a thread with a
+socket of its own, as the threaded driver's: a callback that blocks the event loop for seconds
+cannot let the lease lapse.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import contextlib
 import itertools
 import math
 import os
+import threading
 
 import lfa_protocol as P
 import numpy as np
@@ -47,7 +51,7 @@ class AsyncLFA:
         self._lease_lock: asyncio.Lock | None = None
         self._lease_depth = 0
         self._lease_lost: str | None = None
-        self._heartbeat: asyncio.Task | None = None
+        self._heartbeat: tuple | None = None  # (thread, stop event, its driver)
         self.stamps: tuple = (None, None)
 
     # -- connection ----------------------------------------------------------------------
@@ -67,10 +71,7 @@ class AsyncLFA:
         return self
 
     async def close(self):
-        if self._heartbeat:
-            self._heartbeat.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._heartbeat
+        await self._stop_heartbeat()
         if self._token:
             with contextlib.suppress(LFAError):
                 await self.request("lease", value="release")
@@ -162,42 +163,68 @@ class AsyncLFA:
         return await self.request("do", name=command, args=args)
 
     # -- control -------------------------------------------------------------------------
-    @contextlib.asynccontextmanager
-    async def control(self):
-        """The control lease for the block, shared by concurrent and nested users."""
+    @property
+    def controlling(self) -> bool:
+        """This client holds the control lease (as far as it knows: a lapse shows on the next call)."""
+        return self._token is not None and self._lease_lost is None
+
+    async def acquire_control(self) -> None:
+        """Take the control lease (counted: every call needs its :meth:`release_control`); the
+        first call takes it and starts its heartbeat, a thread of its own (so that nothing that
+        blocks this event loop can let the lease lapse)."""
         await self.connect()
         async with self._lease_lock:
-            if self._lease_depth == 0:
+            if self._lease_depth == 0 or self._token is None:
+                if self._heartbeat is not None:
+                    await self._stop_heartbeat()
                 self._lease_lost = None
                 lease = await self.request("lease", value="acquire")
                 self._token = lease["token"]
-                self._heartbeat = asyncio.get_running_loop().create_task(
-                    self._beat(self._token, float(lease["lease_time"]) / 4.0)
-                )
+                self._start_heartbeat(self._token, float(lease["lease_time"]) / 4.0)
             self._lease_depth += 1
+
+    async def release_control(self) -> None:
+        """Give back one hold of the lease; the last gives the lease back to the instrument."""
+        async with self._lease_lock:
+            self._lease_depth = max(0, self._lease_depth - 1)
+            if self._lease_depth == 0:
+                await self._stop_heartbeat()
+                if not self._lease_lost and self._token:
+                    with contextlib.suppress(LFAError):
+                        await self.request("lease", value="release")
+                self._token, self._lease_lost = None, None
+
+    @contextlib.asynccontextmanager
+    async def control(self):
+        """The control lease for the block, shared by concurrent and nested users."""
+        await self.acquire_control()
         try:
             yield self
         finally:
-            async with self._lease_lock:
-                self._lease_depth -= 1
-                if self._lease_depth == 0:
-                    self._heartbeat.cancel()
-                    with contextlib.suppress(asyncio.CancelledError):
-                        await self._heartbeat
-                    self._heartbeat = None
-                    if not self._lease_lost and self._token:
-                        with contextlib.suppress(LFAError):
-                            await self.request("lease", value="release")
-                    self._token, self._lease_lost = None, None
+            await self.release_control()
 
-    async def _beat(self, token, period):
-        while True:
-            await asyncio.sleep(period)
-            try:
-                await self.request("lease", value="renew", token=token)
-            except LFAError as exc:
-                self._lease_lost = f"the control lease was lost: {exc}"
-                return
+    def _start_heartbeat(self, token: str, period: float) -> None:
+        from . import LFA, heartbeat
+
+        beats = LFA(self.endpoint, timeout=self.timeout, retries=self.retries, protocol=self.protocol)
+        stop = threading.Event()
+
+        def renew(sock):
+            beats.request("lease", value="renew", sock=sock, token=token)
+
+        def lost(why):
+            self._lease_lost = why
+
+        self._heartbeat = (heartbeat(beats._connect, renew, period, stop, lost), stop, beats)
+
+    async def _stop_heartbeat(self) -> None:
+        if self._heartbeat is None:
+            return
+        thread, stop, beats = self._heartbeat
+        self._heartbeat = None
+        stop.set()
+        await asyncio.to_thread(thread.join, self.timeout + 1.0)  # a renewal in flight ends first
+        beats.close()
 
     # -- the instrument ------------------------------------------------------------------
     async def wait_for(self, state: str, timeout: float = 60.0, poll: float = 0.02):

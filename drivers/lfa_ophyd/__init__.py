@@ -7,41 +7,70 @@
   approach or move the setpoint, and start sliding, and is done once settled
   by instrument time), the state and the fault, and block statistics
   (``lateral_force_mean``, ``..._std``, and so for the normal force, depth and
-  piezo extension, over ``window`` s of instrument time) taken at ``trigger``;
-  ``stage``/``unstage`` take and give back the control lease.
+  piezo extension, over ``window`` s of instrument time) taken at ``trigger``,
+  the means of the lateral and normal force and of the depth hinted (a
+  BestEffortCallback tables and plots them); the commands ``retract``,
+  ``home_stage``, ``clear_fault`` and ``tare`` as triggerable children
+  (``bps.trigger(lfa.retract, wait=True)``, or the stubs of
+  :mod:`lfa_ophyd.plan_stubs`).
 * :class:`LFATrace` (``LFADevice.trace``): a flyable detector.  ``kickoff``
   has the server record into its data folder, ``complete`` waits for
   ``duration`` s of instrument time, and ``collect_asset_docs`` points the
   run at the file (StreamResource/StreamDatum), so that 10 kHz data never pass
   through the RunEngine as events.
 
-The devices are made without I/O and connect in ``connect()`` (``mock=True``
-runs plans with no instrument).  They use only ``lfa_driver`` and ophyd-async.
+The control lease: a write (a move, a command, a recording) takes it when the device does
+not hold it, in a staged plan or outside one (``RE(bps.mv(lfa.normal_force, 7.2e-3))``
+works as it is), and the device keeps it while it is connected and the instrument is in its
+hands: it gives it back once nothing holds it (``stage`` and ``unstage`` are counted, so a
+standard plan inside a staged session leaves the session's control) and the tip is retracted
+(state ``idle``), and at ``disconnect()``.  Its heartbeat is a thread (``lfa_driver.aio``): a
+document callback that blocks the RunEngine's loop for seconds cannot let it lapse.
+
+``stop()`` (which the RunEngine calls on every movable at the end of a plan and on a pause)
+halts a move in progress, whose status then fails: an approach is retracted, a new drive speed
+stops the stage; with no move in progress it does nothing, so that the instrument keeps the
+state the plan left it in.
+
+The devices are made without I/O and connect in ``connect()`` (``mock=True`` runs every plan,
+the fly scan included, with no instrument).  They use only ``lfa_driver`` and ophyd-async's
+public API (0.21 and 0.22).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import time
 import uuid
 
 import numpy as np
-from bluesky.protocols import Flyable, Movable, Stageable, StreamAsset, Triggerable, WritesStreamAssets
+from bluesky.protocols import (
+    Flyable,
+    Location,
+    Movable,
+    Stageable,
+    Stoppable,
+    StreamAsset,
+    Triggerable,
+    WritesStreamAssets,
+)
 from event_model import DataKey, compose_stream_resource
 from lfa_driver.aio import AsyncLFA
 from lfa_protocol import LFAError
 from ophyd_async.core import (
     AsyncStatus,
+    Device,
     SignalBackend,
     SignalR,
     SignalRW,
     StandardReadable,
     StandardReadableFormat,
+    make_datakey,
     soft_signal_r_and_setter,
     soft_signal_rw,
 )
-from ophyd_async.core._signal_backend import make_datakey
 
 #: the channels a trace records, with their units
 TRACE_CHANNELS = {
@@ -52,11 +81,15 @@ TRACE_CHANNELS = {
     "stage_position": "m",
 }
 SETTLED = 0.02  # of the target, or 20 uN: the normal force has settled
+SETTLED_ABS = 20e-6  # N
+#: the block statistics read at trigger, and those hinted (what a BestEffortCallback shows)
+STATISTICS = (("lateral_force", "N"), ("normal_force", "N"), ("depth", "m"), ("piezo_extension", "m"))
+HINTED = ("lateral_force_mean", "normal_force_mean", "depth_mean")
 
 
 class _Link:
-    """One instrument connection shared by a device's signals: the driver, its description, and
-    one task that hands 1.1 events to the signals subscribed to them."""
+    """One instrument connection shared by a device's signals: the driver, its description, one
+    task that hands 1.1 events to the signals subscribed to them, and the control lease."""
 
     def __init__(self, address: str):
         self.address = address
@@ -65,8 +98,11 @@ class _Link:
         self.description: dict = {}
         self.info: dict = {}
         self.callbacks: dict = {}
+        self.holds = 0  # stage() calls not yet unstaged
+        self._leased = False  # this link holds one acquire_control() of the driver
         self._events: asyncio.Task | None = None
         self._lock: asyncio.Lock | None = None
+        self._control_lock: asyncio.Lock | None = None
 
     def source(self, name: str) -> str:
         return "lfa-zmq://" + self.endpoint.removeprefix("tcp://") + "/" + name
@@ -74,6 +110,7 @@ class _Link:
     async def connect(self, timeout: float):
         if self._lock is None:
             self._lock = asyncio.Lock()
+            self._control_lock = asyncio.Lock()
         async with self._lock:
             if self.lfa is None:
                 lfa = AsyncLFA(self.endpoint, timeout=max(2.0, float(timeout)))
@@ -82,6 +119,45 @@ class _Link:
                 self.description = await lfa.describe()
                 self.lfa = lfa
 
+    # -- the control lease ---------------------------------------------------------------
+    async def need_control(self):
+        """Before a write: take the lease if this device does not hold it (any more)."""
+        if self.lfa is None:
+            return
+        async with self._control_lock:
+            if self._leased and self.lfa.controlling:
+                return
+            if self._leased:  # it lapsed or was taken: give back our count, then take it anew
+                self._leased = False
+                await self.lfa.release_control()
+            await self.lfa.acquire_control()
+            self._leased = True
+
+    async def let_go(self):
+        """After a move or a command, and at unstage: give the lease back if nothing holds it
+        and the instrument is out of this device's hands (the tip retracted, state idle)."""
+        if self.lfa is None or self._control_lock is None:
+            return
+        async with self._control_lock:
+            if not self._leased or self.holds > 0:
+                return
+            try:
+                state = await self.lfa.read("state")
+            except LFAError:
+                return
+            if state == "idle" or not self.lfa.controlling:
+                self._leased = False
+                await self.lfa.release_control()
+
+    async def hold(self):
+        self.holds += 1
+        await self.need_control()
+
+    async def unhold(self):
+        self.holds = max(0, self.holds - 1)
+        await self.let_go()
+
+    # -- events ---------------------------------------------------------------------------
     def subscribe(self, name: str, callback):
         if callback is None:
             self.callbacks.pop(name, None)
@@ -114,8 +190,9 @@ class _Link:
             self._events.cancel()
             self._events = None
         if self.lfa is not None:
-            await self.lfa.close()
-            self.lfa = None
+            lfa, self.lfa = self.lfa, None
+            self._leased, self.holds = False, 0
+            await lfa.close()  # gives the lease back, if held
 
 
 class LFASignalBackend(SignalBackend):
@@ -137,6 +214,7 @@ class LFASignalBackend(SignalBackend):
 
     async def put(self, value):
         self._setpoint = value
+        await self.link.need_control()
         await self.link.lfa.change(self.name, value)
 
     async def get_datakey(self, source: str) -> DataKey:
@@ -165,7 +243,15 @@ class LFASignalBackend(SignalBackend):
         return self._convert(await self.link.lfa.read(self.name))
 
     async def get_setpoint(self):
+        """The last value put (ophyd-async 0.21 asks for it; 0.22 for :meth:`get_location`)."""
         return self._setpoint if self._setpoint is not None else await self.get_value()
+
+    async def get_location(self) -> Location:
+        """The setpoint and the readback in one (ophyd-async 0.22)."""
+        readback = await self.get_value()
+        return Location(
+            setpoint=self._setpoint if self._setpoint is not None else readback, readback=readback
+        )
 
     def set_callback(self, callback) -> None:
         if callback is None:
@@ -188,65 +274,139 @@ def _param(datatype, link: _Link, name: str, writable: bool):
     return SignalRW(backend) if writable else SignalR(backend)
 
 
-class NormalForce(StandardReadable, Movable):
-    """The normal force: ``set`` approaches (retracted) or moves the setpoint (in contact), and
-    is done once the measured F_n has settled within 2% (or 20 uN) of it over 0.1 s."""
+class _Movable(StandardReadable, Movable, Stoppable):
+    """A movable whose ``set`` runs as a task that ``stop()`` can halt: :meth:`_move` does the
+    move, :meth:`_halt` what stopping it in the middle means."""
 
-    def __init__(self, link: _Link, name: str = ""):
+    def __init__(self, link: _Link, parameter: str, name: str = ""):
         self._link = link
-        with self.add_children_as_readables():
-            self.setpoint = _param(float, link, "normal_force_setpoint", True)
+        self._status: AsyncStatus | None = None
+        with self.add_children_as_readables(StandardReadableFormat.HINTED_SIGNAL):
+            self.setpoint = _param(float, link, parameter, True)
         super().__init__(name=name)
 
-    @AsyncStatus.wrap
-    async def set(self, value: float):
+    def set(self, value: float, timeout: float | None = None) -> AsyncStatus:
+        self._status = AsyncStatus(self._guarded(float(value)))
+        return self._status
+
+    async def _guarded(self, value: float):
+        try:
+            await self._move(value)
+        finally:
+            await self._link.let_go()
+
+    async def stop(self, success: bool = True) -> None:
+        """Halt a move in progress (its status fails); nothing if none is."""
+        status = self._status
+        if status is None or status.done:
+            return
+        status.task.cancel()
+        if self._link.lfa is not None:
+            with contextlib.suppress(LFAError):
+                await self._halt()
+
+    async def _move(self, value: float):
+        raise NotImplementedError
+
+    async def _halt(self):
+        raise NotImplementedError
+
+
+class NormalForce(_Movable):
+    """The normal force: ``set`` approaches (retracted) or moves the setpoint (in contact), and
+    is done once the measured F_n has settled within 2% (or 20 uN) of it over 0.1 s; ``stop``
+    during an approach retracts the tip."""
+
+    def __init__(self, link: _Link, name: str = ""):
+        super().__init__(link, "normal_force_setpoint", name=name)
+
+    async def _move(self, value: float):
         lfa = self._link.lfa
         if lfa is None:  # mock mode
             await self.setpoint.set(value)
             return
-        if (await lfa.read("state")) == "idle":
-            await lfa.approach(normal_force=float(value))
+        await self._link.need_control()
+        state = await lfa.read("state")
+        if state == "idle":
+            await lfa.approach(normal_force=value)
+        elif state in ("in_contact", "sliding", "manual"):
+            await self.setpoint.set(value)
         else:
-            await self.setpoint.set(float(value))
+            fault = await lfa.read("fault")
+            raise LFAError("IsBusy", f"the normal force cannot be set while {state}" + (
+                f" ({fault}; clear_fault once retracted)" if fault else ""), "state")  # fmt: skip
         for _ in range(600):
             d = await lfa.acquire(0.1, allow_state_change=True)
-            if abs(float(np.mean(d["normal_force"])) - value) <= max(SETTLED * abs(value), 20e-6):
+            if abs(float(np.mean(d["normal_force"])) - value) <= max(SETTLED * abs(value), SETTLED_ABS):
                 return
         raise LFAError(
             "Timeout", f"the normal force did not settle at {value:g} N in 60 s of instrument time"
         )
 
+    async def _halt(self):
+        if (await self._link.lfa.read("state")) == "approaching":
+            await self._link.lfa.do("retract")
 
-class DriveSpeed(StandardReadable, Movable):
+
+class DriveSpeed(_Movable):
     """The drive speed: ``set`` changes it and starts sliding if the tip is in contact, then
     waits ``settle`` s of instrument time (``settle_travel`` of stage travel at least), so that a
-    reading after it sees steady sliding or a developed stick-slip."""
+    reading after it sees steady sliding or a developed stick-slip; ``stop`` during that wait
+    stops the stage."""
 
     def __init__(self, link: _Link, name: str = ""):
-        self._link = link
-        with self.add_children_as_readables():
-            self.setpoint = _param(float, link, "drive_speed", True)
         with self.add_children_as_readables(StandardReadableFormat.CONFIG_SIGNAL):
             self.settle = soft_signal_rw(float, 5.0, units="s")
             self.settle_travel = soft_signal_rw(float, 60e-6, units="m")
-        super().__init__(name=name)
+        super().__init__(link, "drive_speed", name=name)
 
-    @AsyncStatus.wrap
-    async def set(self, value: float):
-        await self.setpoint.set(float(value))
+    async def _move(self, value: float):
+        await self.setpoint.set(value)
         lfa = self._link.lfa
         if lfa is None:
             return
         if (await lfa.read("state")) == "in_contact":
             await lfa.start()
-        wait = max(await self.settle.get_value(), await self.settle_travel.get_value() / float(value))
+        wait = max(await self.settle.get_value(), await self.settle_travel.get_value() / value)
         now = float((await lfa.status())["time"])
         await lfa.wait_until(now + wait)
+
+    async def _halt(self):
+        if (await self._link.lfa.read("state")) == "sliding":
+            await self._link.lfa.do("stop")
+
+
+class Command(Device, Triggerable):
+    """An instrument command as a triggerable: ``bps.trigger(lfa.retract, wait=True)`` in a plan,
+    ``await lfa.retract.trigger()`` outside one.  It takes the control lease if the device does
+    not hold it, and is done when the instrument has done it."""
+
+    def __init__(self, link: _Link, command: str, name: str = ""):
+        self._link = link
+        self._command = command
+        super().__init__(name=name)
+
+    @AsyncStatus.wrap
+    async def trigger(self):
+        lfa = self._link.lfa
+        if lfa is None:  # mock mode
+            return
+        await self._link.need_control()
+        try:
+            if self._command == "retract":
+                await lfa.retract()
+            elif self._command == "tare":
+                await lfa.tare()
+            else:
+                await lfa.do(self._command)
+        finally:
+            await self._link.let_go()
 
 
 class LFATrace(StandardReadable, Flyable, WritesStreamAssets):
     """``duration`` s of every channel at the full rate, recorded by the server into its data
-    folder; the run's documents reference the file."""
+    folder; the run's documents reference the file.  In mock mode it records nothing and the
+    run has no stream resources."""
 
     def __init__(self, link: _Link, name: str = ""):
         self._link = link
@@ -260,8 +420,11 @@ class LFATrace(StandardReadable, Flyable, WritesStreamAssets):
 
     @AsyncStatus.wrap
     async def kickoff(self):
-        lfa = self._link.lfa
         self._done, self._emitted, self._resources = None, 0, {}
+        lfa = self._link.lfa
+        if lfa is None:
+            return
+        await self._link.need_control()
         self._file = f"{self.name or 'trace'}_{uuid.uuid4().hex[:12]}"
         await lfa.do("record", name=self._file)
         self._t0 = float((await lfa.status())["time"])
@@ -269,8 +432,13 @@ class LFATrace(StandardReadable, Flyable, WritesStreamAssets):
     @AsyncStatus.wrap
     async def complete(self):
         lfa = self._link.lfa
-        await lfa.wait_until(self._t0 + await self.duration.get_value())
-        self._done = await lfa.do("stop_recording")
+        if lfa is None:
+            return
+        try:
+            await lfa.wait_until(self._t0 + await self.duration.get_value())
+        finally:
+            self._done = await lfa.do("stop_recording")
+            await self._link.let_go()
         if self._done.get("error"):
             raise LFAError("HardwareError", f"the recording failed: {self._done['error']}", "name")
 
@@ -316,6 +484,10 @@ class LFADevice(StandardReadable, Triggerable, Stageable):
     def __init__(self, address: str = "127.0.0.1:5555", name: str = ""):
         self._link = _Link(address)
         self.trace = LFATrace(self._link)
+        self.retract = Command(self._link, "retract")
+        self.home_stage = Command(self._link, "home_stage")
+        self.clear_fault = Command(self._link, "clear_fault")
+        self.tare = Command(self._link, "tare")
         with self.add_children_as_readables():
             # read with the device: a scan over them reads the device (Bluesky drops a child
             # read beside its parent)
@@ -325,16 +497,20 @@ class LFADevice(StandardReadable, Triggerable, Stageable):
             self.fault = _param(str, self._link, "fault", False)
         self._stats = {}
         with self.add_children_as_readables():
-            for channel, units in (("lateral_force", "N"), ("normal_force", "N"), ("depth", "m"),
-                                   ("piezo_extension", "m")):  # fmt: skip
+            for channel, units in STATISTICS:
                 for stat in ("mean", "std"):
                     sig, setter = soft_signal_r_and_setter(float, math.nan, units=units)
                     setattr(self, f"{channel}_{stat}", sig)
                     self._stats[channel, stat] = setter
         with self.add_children_as_readables(StandardReadableFormat.CONFIG_SIGNAL):
             self.window = soft_signal_rw(float, 1.0, units="s")
-        self._control = None
         super().__init__(name=name)
+
+    @property
+    def hints(self):
+        """The block means of the lateral and normal force and of the depth (the movables'
+        setpoints are their own hints, as a scan's dimensions)."""
+        return {"fields": [getattr(self, name).name for name in HINTED]}
 
     @AsyncStatus.wrap
     async def trigger(self):
@@ -349,20 +525,26 @@ class LFADevice(StandardReadable, Triggerable, Stageable):
 
     @AsyncStatus.wrap
     async def stage(self):
-        if self._link.lfa is not None and self._control is None:
-            self._control = self._link.lfa.control()
-            await self._control.__aenter__()
-            if (await self._link.lfa.read("state")) == "idle":
-                await self._link.lfa.tare()
+        """Hold the control lease (counted: a plan staged inside a staged plan shares it); the
+        forces tared if the tip is out of contact."""
+        lfa = self._link.lfa
+        if lfa is None:
+            return
+        first = self._link.holds == 0
+        await self._link.hold()
+        if first and (await lfa.read("state")) == "idle":
+            await lfa.tare()
 
     @AsyncStatus.wrap
     async def unstage(self):
-        if self._control is not None:
-            ctl, self._control = self._control, None
-            await ctl.__aexit__(None, None, None)
+        """One hold given back; the lease goes back once none is left and the tip is retracted."""
+        await self._link.unhold()
 
     async def disconnect(self):
+        """Give the lease back (a sliding stage stops) and close the connection."""
         await self._link.close()
 
 
-__all__ = ["LFADevice", "LFASignalBackend", "LFATrace", "NormalForce", "DriveSpeed", "TRACE_CHANNELS"]
+__all__ = [
+    "LFADevice", "LFASignalBackend", "LFATrace", "NormalForce", "DriveSpeed", "Command", "TRACE_CHANNELS",
+]  # fmt: skip
