@@ -1,31 +1,40 @@
 """The instrument as a SECoP node, sans-I/O: lines and blocks in, lines out.
 
-Modules (``protocols/SECOP.md`` has the table):
+Modules (``protocols/SECOP.md`` has the table), each declared once in :meth:`Node._declare`
+(its accessibles with their datainfo and how each is read), from which ``describe``,
+``read``, ``activate`` and the updates all come:
 
 * ``normal_force`` (Drivable): ``value`` the measured F_n (the mean of the last
   block), ``target`` the setpoint; changing the target while retracted
   approaches, in contact it moves the setpoint; BUSY until F_n has settled
   within 2% (or 20 uN) of the target in contact;
 * ``drive_speed`` (Drivable): ``value`` the stage's speed over the last block,
-  ``target`` the drive speed; BUSY while the sliding stage gets there;
+  ``target`` the drive speed; a new target with the tip in contact drives the
+  stage at it (BUSY until it is there); ``stop`` while BUSY stops the stage,
+  at the target it changes nothing;
 * ``lateral_force``, ``depth``, ``piezo_extension`` (Readable): the mean of the
-  last block, its standard deviation as ``spread``;
-* ``instrument`` (Readable): the state, and the commands approach, start,
-  stop, retract, clear_fault, home_stage, tare.
+  last block, its standard deviation as ``_spread``;
+* ``instrument`` (Readable): the state, and the commands ``_approach``, ``_start``,
+  ``_stop``, ``_retract``, ``_clear_fault``, ``_home_stage``, ``_tare``.
 
-The control lease: SECoP has no access control, so the node holds one
-lfa-zmq lease on behalf of its clients.  The first SECoP client that changes
-something or runs a command takes it (if no lfa-zmq client holds it: then
-SECoP writes are refused with ``Impossible``), the node renews it while that
-client stays connected, and gives it back when it disconnects; other SECoP
-clients may then write too (the lease is the node's).  Reads, ``activate``
-and updates are open to every client.
+Every module has SECoP's ``pollinterval`` (s): an activated client is sent a parameter's
+update at most once per poll interval and only when it changed by more than its datainfo's
+resolution; a status change goes out at once.  Each client's updates are also capped at
+:data:`UPDATE_RATE` lines a second, so that at ``--speed max`` no client is flooded.
+
+The control lease: SECoP has no access control, so the node holds one lfa-zmq lease on behalf
+of its clients.  The first SECoP client that changes something or runs a command takes it (if
+no lfa-zmq client holds it: then SECoP writes are refused with ``Impossible``), the node renews
+it while that client stays connected, and gives it back when it disconnects; other SECoP clients
+may then write too (the lease is the node's).  Reads, ``activate`` and updates are open to every
+client.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import lfa_secop as S
@@ -39,28 +48,64 @@ from .engine import CHANNEL_SPECS, CHANNELS
 SETTLED = 0.02  # of the target: the normal force has settled
 SETTLED_ABS = 20e-6  # N, for small targets
 AT_SPEED = 0.02  # of the target: the stage is at speed
-INSTRUMENT_COMMANDS = ("approach", "start", "stop", "retract", "clear_fault", "home_stage", "tare")
+#: the instrument module's commands: the device's command of each name
+INSTRUMENT_COMMANDS = {
+    "_approach": "approach", "_start": "start", "_stop": "stop", "_retract": "retract",
+    "_clear_fault": "clear_fault", "_home_stage": "home_stage", "_tare": "tare",
+}  # fmt: skip
 READABLES = ("lateral_force", "depth", "piezo_extension")
+#: the changes of a measured value a client is not told of (datainfo's absolute_resolution, by
+#: unit; relative_resolution is RELATIVE): below the heads' noise
+RESOLUTION = {"N": 1e-7, "m": 1e-10, "m/s": 1e-10}
+RELATIVE = 1e-5
+POLLINTERVAL = S.double("s", 0.1, 120.0)
+DEFAULT_POLL = 0.1  # s: as often as blocks come at real time
+UPDATE_RATE = 200.0  # update lines per second per client, at most (with a burst of twice that)
+#: the states in which a module is busy: a command refused then is IsBusy, otherwise Impossible
+BUSY_STATES = ("approaching", "retracting")
 
 
 def _units(channel: str) -> str:
     return CHANNEL_SPECS[CHANNELS.index(channel)].units
 
 
+@dataclass(frozen=True)
+class Accessible:
+    """One accessible of a module: its description and datainfo, whether it is read-only, and
+    how its value is read (parameters) or what it does (commands: the node's method)."""
+
+    description: str
+    datainfo: dict
+    readonly: bool = True
+    get: Callable | None = None
+
+    @property
+    def command(self) -> bool:
+        return self.datainfo["type"] == "command"
+
+    def describe(self) -> dict:
+        return {"description": self.description, "datainfo": self.datainfo, "readonly": self.readonly}
+
+
+@dataclass(frozen=True)
+class Module:
+    description: str
+    classes: tuple
+    accessibles: dict
+
+    @property
+    def parameters(self) -> tuple:
+        return tuple(k for k, a in self.accessibles.items() if not a.command)
+
+
 @dataclass
 class Connection:
-    active: bool = False  # updates wanted (``activate``)
+    modules: set = field(default_factory=set)  # the modules whose updates it activated
     wrote: bool = False  # took the lease for the node
-
-
-@dataclass
-class Readings:
-    """The last block, as the modules show it."""
-
-    t: float = 0.0  # wall time of the block (s since the epoch)
-    means: dict = field(default_factory=dict)
-    spreads: dict = field(default_factory=dict)
-    speed: float = 0.0
+    sent: dict = field(default_factory=dict)  # (module, parameter) -> the value last sent
+    due: dict = field(default_factory=dict)  # module -> wall time its next updates are due
+    tokens: float = 2 * UPDATE_RATE
+    stamp: float = 0.0
 
 
 class Node:
@@ -68,14 +113,91 @@ class Node:
         self.device = device
         self.equipment_id = equipment_id
         self.conns: dict = {}
-        self.readings = Readings()
         self._ids = itertools.count(1)
         self._token: str | None = None
         self._renewed = -math.inf
         self._force_busy = False  # a change of normal_force:target not yet settled
         self._force_blocks = 0
         self._speed_busy = False
+        self._block: dict | None = None  # the last block; its statistics taken when asked for
+        self._stats: tuple | None = None  # (block, means, spreads, speed)
+        self.modules = self._declare()
+        self.pollinterval = dict.fromkeys(self.modules, DEFAULT_POLL)
         self._description = self.describe()
+
+    # -- the modules, declared once ----------------------------------------------------------
+    def _declare(self) -> dict:
+        dev = self.device
+        sp, ds = PARAMETERS["normal_force_setpoint"].quantity, PARAMETERS["drive_speed"].quantity
+        status = Accessible("the module's state", S.STATUS_DATAINFO)
+
+        def measured(units):
+            return S.double(units, resolution=RESOLUTION.get(units), relative=RELATIVE)
+
+        def common(module, value, **accessibles):
+            """value, status, pollinterval first (as frappy orders them: secop-ophyd needs the
+            status before it builds a movable), then the module's own."""
+            poll = Accessible(
+                "the interval of this module's updates to an activated client (s)", POLLINTERVAL,
+                readonly=False, get=lambda: self.pollinterval[module],
+            )  # fmt: skip
+            return {"value": value, "status": status, "pollinterval": poll, **accessibles}
+
+        stop = Accessible("stop: the approach (retract) or the stage; at the target nothing", S.command())
+        modules = {
+            "normal_force": Module(
+                "the normal force the feedback loop holds; a new target approaches (retracted) or moves "
+                "the setpoint (in contact)", ("Drivable",),
+                common("normal_force",
+                       value=Accessible("measured normal force, the mean of the last block", measured("N"),
+                                        get=lambda: self._mean("normal_force")),
+                       target=Accessible(sp.help, S.double("N", sp.low, sp.high), readonly=False,
+                                         get=lambda: dev.read("normal_force_setpoint")),
+                       _spread=Accessible("standard deviation of the measured normal force over the last "
+                                          "block", measured("N"), get=lambda: self._spread("normal_force")),
+                       stop=stop),
+            ),
+            "drive_speed": Module(
+                "the stage's drive speed; a new target with the tip in contact drives the stage at it",
+                ("Drivable",),
+                common("drive_speed",
+                       value=Accessible("the stage's speed over the last block", measured("m/s"),
+                                        get=lambda: self._statistics()[2]),
+                       target=Accessible(ds.help, S.double("m/s", ds.low, ds.high), readonly=False,
+                                         get=lambda: dev.read("drive_speed")),
+                       stop=stop),
+            ),
+        }  # fmt: skip
+        for name in READABLES:
+            u = _units(name)
+            modules[name] = Module(
+                f"measured {name.replace('_', ' ')}, block statistics", ("Readable",),
+                common(name,
+                       value=Accessible(f"the mean of the last block ({u})", measured(u),
+                                        get=lambda n=name: self._mean(n)),
+                       _spread=Accessible(f"standard deviation over the last block ({u})", measured(u),
+                                          get=lambda n=name: self._spread(n))),
+            )  # fmt: skip
+        cmds = {c: Accessible(COMMANDS[d].help, S.command()) for c, d in INSTRUMENT_COMMANDS.items()}
+        modules["instrument"] = Module(
+            "the lateral force apparatus: its state and its commands", ("Readable",),
+            common("instrument", value=Accessible("the instrument's state", S.enum(STATES),
+                                                  get=lambda: STATES.index(dev.state)), **cmds),
+        )  # fmt: skip
+        return modules
+
+    def describe(self) -> dict:
+        return {
+            "equipment_id": self.equipment_id,
+            "description": "lfa-sim: a virtual lateral force apparatus (simulated)",
+            "firmware": f"lfa-sim {__version__}",
+            "modules": {
+                name: {"description": m.description, "interface_classes": list(m.classes), "features": [],
+                       "implementation": "lfa_sim.secop",
+                       "accessibles": {k: a.describe() for k, a in m.accessibles.items()}}
+                for name, m in self.modules.items()
+            },
+        }  # fmt: skip
 
     # -- connections -----------------------------------------------------------------
     def connect(self, conn) -> None:
@@ -92,7 +214,16 @@ class Node:
         try:
             return self.device.handle(req, now, peer=b"\0secop")
         except LFAError as exc:
-            raise S.SecopError(exc.error_class, exc.text) from None
+            raise S.SecopError(self._error_class(exc), exc.text) from None
+
+    def _error_class(self, exc: LFAError) -> str:
+        """SECoP's class for an error of the device: a command in the wrong state is IsBusy while
+        the instrument moves on its own (approaching, retracting), IsError with a latched fault,
+        and Impossible otherwise."""
+        if exc.error_class == "IsBusy" and "not allowed while" in exc.text:
+            state = self.device.state
+            return "IsError" if state == "fault" else "IsBusy" if state in BUSY_STATES else "Impossible"
+        return exc.error_class
 
     def _lease(self, conn, now) -> str:
         if self._token is None or self.device.lease_token != self._token:
@@ -120,6 +251,30 @@ class Node:
             self._renewed = now
 
     # -- what the modules show ---------------------------------------------------------
+    def _statistics(self) -> tuple:
+        """``(means, spreads, stage speed)`` of the last block, taken once per block when first
+        asked for (at ``--speed max`` most blocks are never looked at)."""
+        blk = self._block
+        if blk is None:
+            return {}, {}, 0.0
+        if self._stats is not None and self._stats[0] is blk:
+            return self._stats[1:]
+        ch = blk["channels"]
+        means, spreads = {}, {}
+        for name in ("normal_force", *READABLES):
+            x = np.asarray(ch[name], dtype=float)
+            means[name], spreads[name] = float(np.mean(x)), float(np.std(x))
+        pos = np.asarray(ch["stage_position"], dtype=float)
+        speed = float((pos[-1] - pos[0]) / max(pos.size - 1, 1) * blk["rate"]) if pos.size > 1 else 0.0
+        self._stats = (blk, means, spreads, speed)
+        return means, spreads, speed
+
+    def _mean(self, name):
+        return self._statistics()[0].get(name, 0.0)
+
+    def _spread(self, name):
+        return self._statistics()[1].get(name, 0.0)
+
     def _status(self, module: str):
         dev = self.device
         if dev.fault:
@@ -128,84 +283,17 @@ class Node:
             return [S.BUSY, "approaching" if dev.state == "approaching" else "settling"]
         if module == "drive_speed" and self._speed_busy:
             return [S.BUSY, "accelerating"]
-        if module == "instrument" and dev.state in ("approaching", "retracting"):
+        if module == "instrument" and dev.state in BUSY_STATES:
             return [S.BUSY, dev.state]
         return [S.IDLE, dev.state]
 
     def _get(self, module: str, param: str):
         if param == "status":
             return self._status(module)
-        r, dev = self.readings, self.device
-        getters = {
-            ("normal_force", "value"): lambda: r.means.get("normal_force", 0.0),
-            ("normal_force", "target"): lambda: dev.read("normal_force_setpoint"),
-            ("normal_force", "spread"): lambda: r.spreads.get("normal_force", 0.0),
-            ("drive_speed", "value"): lambda: r.speed,
-            ("drive_speed", "target"): lambda: dev.read("drive_speed"),
-            ("instrument", "value"): lambda: STATES.index(dev.state),
-        }
-        for name in READABLES:
-            getters[name, "value"] = lambda n=name: r.means.get(n, 0.0)
-            getters[name, "spread"] = lambda n=name: r.spreads.get(n, 0.0)
-        if (module, param) not in getters:
+        acc = self.modules[module].accessibles.get(param)
+        if acc is None or acc.command:
             raise S.SecopError("NoSuchParameter", f"{module} has no parameter {param!r}")
-        return getters[module, param]()
-
-    def _parameters(self, module: str) -> tuple:
-        acc = self._description["modules"][module]["accessibles"]
-        return tuple(k for k, v in acc.items() if v["datainfo"]["type"] != "command")
-
-    # -- describe ----------------------------------------------------------------------
-    def describe(self) -> dict:
-        sp, ds = PARAMETERS["normal_force_setpoint"].quantity, PARAMETERS["drive_speed"].quantity
-        status = {"description": "the module's state", "datainfo": S.STATUS_DATAINFO, "readonly": True}
-
-        def acc(description, datainfo, readonly=True):
-            return {"description": description, "datainfo": datainfo, "readonly": readonly}
-
-        def module(description, classes, accessibles):
-            return {"description": description, "interface_classes": classes, "features": [],
-                    "implementation": "lfa_sim.secop", "accessibles": accessibles}  # fmt: skip
-
-        stop = acc("stop: the approach (retract) or the stage", S.command())
-        modules = {
-            "normal_force": module(
-                "the normal force the feedback loop holds; a new target approaches (retracted) or moves "
-                "the setpoint (in contact)", ["Drivable"],
-                {"value": acc("measured normal force, the mean of the last block", S.double("N")),
-                 "status": status,
-                 "target": acc(sp.help, S.double("N", sp.low, sp.high), readonly=False),
-                 "spread": acc("standard deviation of the measured normal force over the last block",
-                               S.double("N")),
-                 "stop": stop},
-            ),
-            "drive_speed": module(
-                "the stage's drive speed", ["Drivable"],
-                {"value": acc("the stage's speed over the last block", S.double("m/s")),
-                 "status": status,
-                 "target": acc(ds.help, S.double("m/s", ds.low, ds.high), readonly=False),
-                 "stop": stop},
-            ),
-        }  # fmt: skip
-        for name in READABLES:
-            u = _units(name)
-            modules[name] = module(
-                f"measured {name.replace('_', ' ')}, block statistics", ["Readable"],
-                {"value": acc(f"the mean of the last block ({u})", S.double(u)), "status": status,
-                 "spread": acc(f"standard deviation over the last block ({u})", S.double(u))},
-            )  # fmt: skip
-        cmds = {c: acc(COMMANDS[c].help, S.command()) for c in INSTRUMENT_COMMANDS}
-        modules["instrument"] = module(
-            "the lateral force apparatus: its state and its commands",
-            ["Readable"],
-            {"value": acc("the instrument's state", S.enum(STATES)), "status": status, **cmds},
-        )
-        return {
-            "equipment_id": self.equipment_id,
-            "description": "lfa-sim: a virtual lateral force apparatus (simulated)",
-            "firmware": f"lfa-sim {__version__}",
-            "modules": modules,
-        }
+        return acc.get()
 
     # -- requests ----------------------------------------------------------------------
     def handle(self, conn, raw: bytes, now: float, wall: float) -> list:
@@ -216,38 +304,50 @@ class Node:
             return [(conn, S.error(exc.action, exc.specifier, exc, wall))]
         if msg.action == "*IDN?":
             return [(conn, (S.IDN + "\n").encode())]
+        spec = S.echo(msg.specifier or "", 127)
         try:
             return self._handle(conn, msg, now, wall)
         except S.SecopError as exc:
-            return [(conn, S.error(msg.action, msg.specifier, exc, wall))]
+            return [(conn, S.error(msg.action, spec, exc, wall))]
         except Exception as exc:  # noqa: BLE001 - the node never dies of a line, as lfa-zmq's server
             err = S.SecopError("InternalError", f"{type(exc).__name__}: {exc}")
-            return [(conn, S.error(msg.action, msg.specifier, err, wall))]
+            return [(conn, S.error(msg.action, spec, err, wall))]
 
     def _split(self, spec):
         if not spec:
             raise S.SecopError("ProtocolError", "a module:accessible is needed")
         module, _, name = spec.partition(":")
-        desc = self._description["modules"]
-        if module not in desc:
-            raise S.SecopError("NoSuchModule", f"no module {module!r}: one of {', '.join(desc)}")
-        return module, name or "value", desc[module]["accessibles"]
+        if module not in self.modules:
+            raise S.SecopError(
+                "NoSuchModule", f"no module {S.echo(module)!r}: one of {', '.join(self.modules)}"
+            )
+        return module, name or "value", self.modules[module].accessibles
 
     def _handle(self, conn, msg, now, wall) -> list:
         a = msg.action
         if a == "describe":
             return [(conn, S.line("describing", ".", self._description))]
         if a == "ping":
-            return [(conn, S.line("pong", msg.specifier or ".", S.value(None, wall)))]
+            if msg.data is not None:
+                raise S.SecopError("ProtocolError", "ping takes an identifier, no data")
+            return [(conn, S.line("pong", msg.specifier or "", S.value(None, wall)))]
         if a == "help":
             return [(conn, S.line("helping", ".", "read, change, do, activate, describe, ping, *IDN?"))]
         if a == "activate":
-            self.conns[conn].active = True
-            out = [(conn, S.line("update", f"{m}:{p}", S.value(self._get(m, p), wall)))
-                   for m in self._modules(msg.specifier) for p in self._parameters(m)]  # fmt: skip
+            modules = self._modules(msg.specifier)
+            c = self.conns[conn]
+            c.modules.update(modules)
+            out = []
+            for m in modules:
+                c.due[m] = wall + self.pollinterval[m]
+                for p in self.modules[m].parameters:
+                    v = self._get(m, p)
+                    c.sent[m, p] = v
+                    out.append((conn, S.line("update", f"{m}:{p}", S.value(v, wall))))
             return out + [(conn, S.line("active", msg.specifier))]
         if a == "deactivate":
-            self.conns[conn].active = False
+            modules = self._modules(msg.specifier)
+            self.conns[conn].modules.difference_update(modules)
             return [(conn, S.line("inactive", msg.specifier))]
         return self._accessible(conn, msg, now, wall)
 
@@ -257,18 +357,20 @@ class Node:
         module, name, accessibles = self._split(msg.specifier)
         if name not in accessibles:
             cls = "NoSuchCommand" if a == "do" else "NoSuchParameter"
-            raise S.SecopError(cls, f"{module} has no {name!r}: one of {', '.join(accessibles)}")
-        kind = accessibles[name]["datainfo"]["type"]
+            raise S.SecopError(cls, f"{module} has no {S.echo(name)!r}: one of {', '.join(accessibles)}")
+        acc = accessibles[name]
         spec = f"{module}:{name}"
         if a == "read":
-            if kind == "command":
+            if acc.command:
                 raise S.SecopError("NoSuchParameter", f"{spec} is a command")
             return [(conn, S.line("reply", spec, S.value(self._get(module, name), wall)))]
         if a == "change":
-            if kind == "command" or accessibles[name]["readonly"]:
+            if acc.command or acc.readonly:
                 raise S.SecopError("ReadOnly", f"{spec} cannot be changed")
+            if name == "pollinterval":
+                return self._change_poll(conn, module, msg.data, wall)
             return self._change(conn, module, msg.data, now, wall)
-        if kind != "command":
+        if not acc.command:
             raise S.SecopError("NoSuchCommand", f"{spec} is a parameter")
         if msg.data is not None:
             raise S.SecopError("WrongType", f"{spec} takes no argument")
@@ -276,17 +378,32 @@ class Node:
         out = [(conn, S.line("done", spec, S.value(None, wall)))]
         return self._status_updates(wall) + out
 
-    def _modules(self, spec):
-        names = list(self._description["modules"])
+    def _modules(self, spec) -> list:
         if spec:
-            if spec not in names:
-                raise S.SecopError("NoSuchModule", f"no module {spec!r}")
+            if spec not in self.modules:
+                raise S.SecopError(
+                    "NoSuchModule", f"no module {S.echo(spec)!r}: one of {', '.join(self.modules)}"
+                )
             return [spec]
-        return names
+        return list(self.modules)
+
+    def _change_poll(self, conn, module, value, wall) -> list:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise S.SecopError("WrongType", f"{module}:pollinterval takes a number of seconds")
+        low, high = POLLINTERVAL["min"], POLLINTERVAL["max"]
+        if not low <= value <= high:
+            raise S.SecopError(
+                "RangeError", f"{module}:pollinterval = {value!r}: expected {low:g} to {high:g} s"
+            )
+        self.pollinterval[module] = float(value)
+        spec = f"{module}:pollinterval"
+        text = S.line("update", spec, S.value(float(value), wall))
+        others = [(c, text) for c, s in self.conns.items() if module in s.modules and c is not conn]
+        return others + [(conn, S.line("changed", spec, S.value(float(value), wall)))]
 
     def _change(self, conn, module, value, now, wall) -> list:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise S.SecopError("WrongType", f"{module}:target takes a number, not {str(value)[:40]}")
+            raise S.SecopError("WrongType", f"{module}:target takes a number, not {S.echo(str(value), 40)}")
         token = self._lease(conn, now)
         dev = self.device
         if module == "normal_force":
@@ -297,69 +414,94 @@ class Node:
             self._force_busy, self._force_blocks = True, 0
         else:
             self._ask("change", now, name="drive_speed", value=value, token=token)
+            if dev.state == "in_contact":  # a new target always moves it: the stage starts
+                self._ask("do", now, name="start", token=token)
             self._speed_busy = dev.state == "sliding"
         # BUSY goes out before the changed reply: a client that waits for IDLE sees the move begin
-        first = [(c, S.line("update", f"{module}:status", S.value(self._status(module), wall)))
-                 for c, s in self.conns.items() if s.active]  # fmt: skip
         spec = f"{module}:target"
-        return first + [(conn, S.line("changed", spec, S.value(self._get(module, "target"), wall)))]
+        return self._status_updates(wall, (module,)) + [
+            (conn, S.line("changed", spec, S.value(self._get(module, "target"), wall)))
+        ]
 
     def _do(self, conn, module, name, now):
         token = self._lease(conn, now)
+        dev = self.device
         if module == "instrument":
-            args = {"normal_force": self.device.read("normal_force_setpoint")} if name == "approach" else {}
-            self._ask("do", now, name=name, args=args, token=token)
-            if name == "approach":
+            command = INSTRUMENT_COMMANDS[name]
+            if command == "start" and dev.state == "sliding":
+                return  # already driven (a new drive_speed target starts the stage too)
+            args = {"normal_force": dev.read("normal_force_setpoint")} if command == "approach" else {}
+            self._ask("do", now, name=command, args=args, token=token)
+            if command == "approach":
                 self._force_busy, self._force_blocks = True, 0
-            if name == "start":
+            if command == "start":
                 self._speed_busy = True  # until the stage is at the drive speed
             return
-        # stop of a Drivable
-        state = self.device.state
-        if module == "normal_force" and state == "approaching":
+        # stop of a Drivable: the move in progress ends; at the target nothing changes
+        if module == "normal_force" and dev.state == "approaching":
             self._ask("do", now, name="retract", token=token)
-        elif module == "drive_speed" and state == "sliding":
+        elif module == "drive_speed" and self._speed_busy and dev.state == "sliding":
             self._ask("do", now, name="stop", token=token)
         self._force_busy = self._force_busy and module != "normal_force"
         self._speed_busy = self._speed_busy and module != "drive_speed"
 
-    def _status_updates(self, wall) -> list:
-        drivables = ("normal_force", "drive_speed", "instrument")
-        active = [c for c, s in self.conns.items() if s.active]
-        return [
-            (c, S.line("update", f"{m}:status", S.value(self._status(m), wall)))
-            for c in active
-            for m in drivables
-        ]
+    def _status_updates(self, wall, modules=("normal_force", "drive_speed", "instrument")) -> list:
+        """The status of ``modules`` to every connection that activated them (and noted as sent,
+        so that the change back is sent too)."""
+        out = []
+        for c, s in self.conns.items():
+            for m in modules:
+                if m in s.modules:
+                    status = self._status(m)
+                    s.sent[m, "status"] = status
+                    out.append((c, S.line("update", f"{m}:status", S.value(status, wall))))
+        return out
 
     # -- blocks ------------------------------------------------------------------------
     def after_block(self, block: dict, wall: float) -> list:
-        """Take in a published block; the updates for the active connections."""
-        ch = block["channels"]
-        r = self.readings
-        r.t = wall
-        for name in ("normal_force", *READABLES):
-            x = np.asarray(ch[name], dtype=float)
-            r.means[name], r.spreads[name] = float(np.mean(x)), float(np.std(x))
-        pos = np.asarray(ch["stage_position"], dtype=float)
-        r.speed = float((pos[-1] - pos[0]) / max(pos.size - 1, 1) * block["rate"]) if pos.size > 1 else 0.0
-        self._settle()
+        """Take in a published block; the updates due to the active connections."""
+        self._block = block
+        if self._force_busy or self._speed_busy:
+            self._settle()
         out = []
-        active = [c for c, s in self.conns.items() if s.active]
-        if not active:
-            return out
-        for m in self._description["modules"]:
-            for p in self._parameters(m):
-                text = S.line("update", f"{m}:{p}", S.value(self._get(m, p), wall))
-                out += [(c, text) for c in active]
+        for conn, c in self.conns.items():
+            if c.modules:
+                out += self._updates(conn, c, wall)
+        return out
+
+    def _updates(self, conn, c: Connection, wall: float) -> list:
+        """A connection's updates: every status that changed, and each module's parameters that
+        changed by more than their resolution once its poll interval has passed; at most
+        :data:`UPDATE_RATE` lines a second (the rest wait for the next turn)."""
+        c.tokens = min(2 * UPDATE_RATE, c.tokens + (wall - c.stamp) * UPDATE_RATE)
+        c.stamp = wall
+        out = []
+        for m in c.modules:
+            status = self._status(m)
+            if c.sent.get((m, "status")) != status:
+                c.sent[m, "status"] = status
+                out.append((conn, S.line("update", f"{m}:status", S.value(status, wall))))
+        for m in c.modules:
+            if wall < c.due.get(m, 0.0) or c.tokens < 1:
+                continue
+            c.due[m] = wall + self.pollinterval[m]
+            for p in self.modules[m].parameters:
+                if p == "status":
+                    continue
+                v = self._get(m, p)
+                if not _changed(c.sent.get((m, p)), v, self.modules[m].accessibles[p].datainfo):
+                    continue
+                c.sent[m, p] = v
+                out.append((conn, S.line("update", f"{m}:{p}", S.value(v, wall))))
+        c.tokens -= len(out)
         return out
 
     def _settle(self):
-        dev, r = self.device, self.readings
+        dev = self.device
         if self._force_busy:
             self._force_blocks += 1
             target = dev.read("normal_force_setpoint")
-            near = abs(r.means["normal_force"] - target) <= max(SETTLED * abs(target), SETTLED_ABS)
+            near = abs(self._mean("normal_force") - target) <= max(SETTLED * abs(target), SETTLED_ABS)
             in_contact = dev.state in ("in_contact", "sliding")
             if (
                 dev.fault
@@ -369,8 +511,20 @@ class Node:
                 self._force_busy = False
         if self._speed_busy:
             target = dev.read("drive_speed")
-            if dev.state != "sliding" or abs(r.speed - target) <= AT_SPEED * abs(target) or dev.fault:
+            speed = self._statistics()[2]
+            if dev.state != "sliding" or abs(speed - target) <= AT_SPEED * abs(target) or dev.fault:
                 self._speed_busy = False
+
+
+def _changed(old, new, datainfo: dict) -> bool:
+    """Whether ``new`` differs from what a client was last sent by more than the datainfo's
+    resolution (a value of another kind, or the first, always)."""
+    if old is None or type(old) is not type(new) or not isinstance(new, float):
+        return old != new
+    if not (math.isfinite(old) and math.isfinite(new)):
+        return old != new
+    tol = max(datainfo.get("absolute_resolution", 0.0), datainfo.get("relative_resolution", 0.0) * abs(new))
+    return abs(new - old) > tol
 
 
 __all__ = ["Node", "INSTRUMENT_COMMANDS", "READABLES"]

@@ -1,8 +1,9 @@
 """The SECoP node's TCP shell: a listening socket and its connections, polled by the server's
 loop beside the ZeroMQ sockets (one thread: the node and the device are never entered twice).
 
-Lines are split as they arrive; a line over ``lfa_secop.MAX_LINE`` closes its connection, and so
-does a client that lets more than ``MAX_PENDING`` bytes of replies and updates pile up unread.
+Lines are split as they arrive; a line over ``lfa_secop.MAX_LINE`` is answered with a
+``ProtocolError`` and closes its connection, and so does a client that lets more than
+``MAX_PENDING`` bytes of replies and updates pile up unread.
 """
 
 from __future__ import annotations
@@ -92,16 +93,25 @@ class SecopShell:
             return
         buf = self.inbox[sock] + data
         *lines, rest = buf.split(b"\n")
-        if len(rest) > S.MAX_LINE:
-            self._send(sock, S.error("protocol", None, S.SecopError("ProtocolError", "line too long"), wall))
-            self.flush()
-            self._close(sock, now)
-            return
         self.inbox[sock] = rest
         for raw in lines:
+            if len(raw) > S.MAX_LINE:
+                self._refuse_long(sock, raw, now, wall)
+                return
             if raw.strip():
                 for target, out in self.node.handle(sock, raw, now, wall):
                     self._send(target, out)
+        if len(rest) > S.MAX_LINE:
+            self._refuse_long(sock, rest, now, wall)
+
+    def _refuse_long(self, sock, raw: bytes, now, wall):
+        """A line over ``MAX_LINE``: the error reply, then the connection is closed."""
+        try:
+            S.parse(raw)
+        except S.SecopError as exc:
+            self._send(sock, S.error(exc.action, exc.specifier, exc, wall))
+        self.flush()
+        self._close(sock, now)
 
     def _send(self, sock, data: bytes):
         box = self.outbox.get(sock)

@@ -51,8 +51,8 @@ def test_the_node_describes_every_module_with_units_and_answers_without_sockets(
                 assert info["unit"], (name, acc)
     out = node.handle("a", b"read normal_force:target", 0.0, 1.0)
     assert out == [("a", S.line("reply", "normal_force:target", [7.2e-3, {"t": 1.0}]))]
-    err = node.handle("a", b"do instrument:start", 0.0, 1.0)[0][1]
-    assert err.startswith(b'error_do instrument:start ["IsBusy"')  # not in contact yet
+    err = node.handle("a", b"do instrument:_start", 0.0, 1.0)[0][1]
+    assert err.startswith(b'error_do instrument:_start ["Impossible"')  # not in contact yet
 
 
 def test_a_fault_inside_the_node_is_an_error_reply_not_a_dead_server(monkeypatch):

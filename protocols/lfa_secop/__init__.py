@@ -55,7 +55,7 @@ class SecopError(Exception):
             error_class = FROM_LFA.get(error_class, "InternalError")
         super().__init__(f"{error_class}: {text}")
         self.error_class = error_class
-        self.text = text[:1000]
+        self.text = "".join(ch if ch.isprintable() else " " for ch in text[:1000])
         self.action = "protocol"  # the request's action and specifier, when they could be read
         self.specifier: str | None = None
 
@@ -67,28 +67,44 @@ class Message:
     data: object = None
 
 
+def echo(text: str, limit: int = 63) -> str:
+    """A part of a request as an error reply may repeat it: printable ASCII without spaces, at
+    most ``limit`` characters (never a control character or a megabyte back to the client)."""
+    return "".join(ch for ch in text[: 4 * limit] if "!" <= ch <= "~")[:limit]
+
+
 def parse(line: bytes) -> Message:
-    """One request line (without its LF) as a :class:`Message`; :class:`SecopError` if it is not one."""
+    """One request line (without its LF) as a :class:`Message`; :class:`SecopError` if it is not
+    one, naming the request's action and specifier as far as they can be read (the error reply
+    is ``error_<action> <specifier> [...]``, as the specification's examples answer
+    ``meas:volt?`` with ``error_meas:volt?  ["ProtocolError", ...]``)."""
+    head = line[:256].decode("latin-1").strip("\r\n ")
+    action, _, rest = head.partition(" ")
+    specifier = rest.partition(" ")[0]
+
+    def refused(cls: str, text: str) -> SecopError:
+        exc = SecopError(cls, text)
+        exc.action, exc.specifier = echo(action) or "protocol", echo(specifier, 127) or None
+        return exc
+
     if len(line) > MAX_LINE:
-        raise SecopError("ProtocolError", f"a line of {len(line)} bytes: at most {MAX_LINE}")
+        raise refused("ProtocolError", f"a line of {len(line)} bytes: at most {MAX_LINE}")
     try:
         text = line.decode("utf-8").strip("\r\n ")
     except UnicodeDecodeError:
-        raise SecopError("ProtocolError", "a line that is not UTF-8") from None
+        raise refused("ProtocolError", "a line that is not UTF-8") from None
     if not text:
-        raise SecopError("ProtocolError", "an empty line")
+        raise refused("ProtocolError", "an empty line")
     action, _, rest = text.partition(" ")
     specifier, _, data = rest.partition(" ")
     if action not in REQUESTS:
-        raise SecopError("ProtocolError", f"unknown action {action[:40]!r}: one of {', '.join(REQUESTS)}")
+        raise refused("ProtocolError", f"unknown action {echo(action)!r}: one of {', '.join(REQUESTS)}")
     value = None
     if data:
         try:
             value = json.loads(data, parse_constant=_no_constant)
         except (ValueError, RecursionError):
-            exc = SecopError("BadJSON", f"{data[:80]!r} is not JSON")
-            exc.action, exc.specifier = action, specifier or None  # the reply names the request
-            raise exc from None
+            raise refused("BadJSON", f"{echo(data, 80)!r} is not JSON") from None
     return Message(action, specifier or None, value)
 
 
@@ -97,7 +113,8 @@ def _no_constant(name):
 
 
 def line(action: str, specifier: str | None = None, data=None) -> bytes:
-    """A message as one line, LF included (no NaN or infinity: SECoP's JSON has none)."""
+    """A message as one line, LF included (no NaN or infinity: SECoP's JSON has none).  An empty
+    ``specifier`` is sent as such (``pong  [...]``: two spaces), None with data as ``.``."""
     parts = [action]
     if specifier is not None or data is not None:
         parts.append(specifier if specifier is not None else ".")
@@ -114,12 +131,20 @@ def value(v, t: float, **qualifiers) -> list:
 
 
 def error(action: str, specifier: str | None, exc: SecopError, t: float) -> bytes:
-    """The error reply to a request of ``action``."""
-    return line("error_" + action, specifier or ".", [exc.error_class, exc.text, {"t": t}])
+    """The error reply to a request of ``action`` (an empty specifier stays empty, as the
+    specification's ``error_meas:volt?  [...]``)."""
+    return line("error_" + action, specifier or "", [exc.error_class, exc.text, {"t": t}])
 
 
-def double(units: str, low: float | None = None, high: float | None = None) -> dict:
-    d = {"type": "double", "unit": units}
+def double(units: str, low: float | None = None, high: float | None = None, resolution: float | None = None,
+           relative: float | None = None) -> dict:  # fmt: skip
+    """A double's datainfo; ``resolution`` and ``relative`` are its ``absolute_resolution`` and
+    ``relative_resolution`` (the changes a client need not be told of)."""
+    d: dict = {"type": "double", "unit": units}
+    if resolution is not None:
+        d["absolute_resolution"] = resolution
+    if relative is not None:
+        d["relative_resolution"] = relative
     if low is not None and math.isfinite(low):
         d["min"] = low
     if high is not None and math.isfinite(high):
@@ -142,5 +167,5 @@ def command(argument: dict | None = None, result: dict | None = None) -> dict:
 
 __all__ = [
     "IDN", "MAX_LINE", "REPLY", "ERRORS", "IDLE", "WARN", "BUSY", "ERROR", "STATUS_DATAINFO", "SecopError",
-    "Message", "parse", "line", "value", "error", "double", "enum", "command",
+    "Message", "parse", "line", "value", "error", "double", "enum", "command", "echo",
 ]  # fmt: skip

@@ -1,14 +1,18 @@
 """A real server process on free ports, for the interface tests."""
 
+import hashlib
 import os
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import pytest
 from lfa_driver import LFA, LFAError
+
+CLIENTS = Path(__file__).parent / "clients"
 
 
 def free_ports(n=2, family=socket.AF_INET, host="127.0.0.1"):
@@ -97,3 +101,21 @@ def server_factory():
     yield make
     for s in made:
         s.stop()
+
+
+@pytest.fixture(scope="session")
+def secop_ophyd_python() -> str:
+    """The python of a venv holding secop-ophyd with the pins of ``clients/secop-ophyd.txt``:
+    ``$LFA_SECOP_OPHYD_PYTHON`` (CI makes it), else one made once in the user's cache."""
+    given = os.environ.get("LFA_SECOP_OPHYD_PYTHON")
+    if given:
+        return given
+    pins = CLIENTS / "secop-ophyd.txt"
+    digest = hashlib.sha256(pins.read_bytes()).hexdigest()[:12]
+    base = Path(os.environ.get("LFA_SIM_CACHE", Path.home() / ".cache" / "lfa-sim"))
+    venv = base / "venvs" / f"secop-ophyd-{digest}"
+    python = venv / "bin" / "python"
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "--quiet", "-r", str(pins)], check=True)
+    return str(python)

@@ -1,11 +1,14 @@
 """The SECoP node against frappy-core's SecopClient, the reference client, over TCP."""
 
+import json
 import socket
 import time
 
 import pytest
 from frappy.client import SecopClient
 from lfa_driver import LFA
+
+from lfa_sim.device import STATES
 
 from .conftest import free_ports
 
@@ -63,7 +66,7 @@ def test_frappy_describes_reads_moves_and_commands(node):
     assert abs(c.getParameter("normal_force", "value").value - 6e-3) < 0.05 * 6e-3
     # drive_speed: start, then a new target while sliding: BUSY, then IDLE at the target
     c.setParameter("drive_speed", "target", 10e-6)
-    c.execCommand("instrument", "start")
+    c.execCommand("instrument", "start")  # frappy strips the custom prefix
     wait_idle(c, "drive_speed")
     seen_speed = []
 
@@ -77,7 +80,7 @@ def test_frappy_describes_reads_moves_and_commands(node):
     wait_idle(c, "drive_speed")
     assert abs(c.getParameter("drive_speed", "value").value - 20e-6) < 0.05 * 20e-6
     assert c.getParameter("instrument", "value").value.name == "sliding"
-    c.execCommand("instrument", "stop")
+    c.execCommand("instrument", "_stop")  # "stop" is predefined: the prefix stays
     assert c.getParameter("instrument", "value").value.name == "in_contact"
     c.execCommand("instrument", "retract")
     wait_idle(c, "instrument")
@@ -107,30 +110,103 @@ def test_an_lfa_zmq_controller_keeps_secop_out_and_a_disconnect_gives_the_lease_
         assert lfa.read("drive_speed") == 12e-6
 
 
-def test_raw_lines_idn_errors_and_updates(server_factory):
+class Raw:
+    """A SECoP client of a few lines: a socket, lines out, lines in."""
+
+    def __init__(self, port):
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=20)
+        self.f = self.sock.makefile("rwb")
+
+    def send(self, text: str | bytes):
+        self.f.write((text.encode() if isinstance(text, str) else text) + b"\n")
+        self.f.flush()
+
+    def line(self) -> str:
+        return self.f.readline().decode().rstrip("\n")
+
+    def ask(self, text: str) -> str:
+        """The reply to ``text`` (updates that come first are passed over)."""
+        self.send(text)
+        while (x := self.line()).startswith("update "):
+            pass
+        return x
+
+    def close(self):
+        self.f.close()
+        self.sock.close()
+
+
+def test_raw_lines_in_every_form_the_specification_gives(server_factory):
     port = free_ports(1)[0]
     server_factory("--secop", f"127.0.0.1:{port}", speed="realtime").wait_ready()
-    s = socket.create_connection(("127.0.0.1", port), timeout=10)
-    f = s.makefile("rwb")
-
-    def ask(text):
-        f.write(text.encode() + b"\n")
-        f.flush()
-        return f.readline().decode().rstrip("\n")
-
-    assert ask("*IDN?").startswith("ISSE&SINE2020,SECoP,")
-    assert ask("read nothing:value").startswith('error_read nothing:value ["NoSuchModule"')
-    assert ask("change depth:value 1").startswith('error_change depth:value ["ReadOnly"')
-    assert ask("change normal_force:target [1,").startswith('error_change normal_force:target ["BadJSON"')
-    assert ask("change normal_force:target 1.0").startswith('error_change normal_force:target ["RangeError"')
-    assert ask("bogus").startswith('error_protocol . ["ProtocolError"')
-    assert ask("ping 17").startswith("pong 17 [null,")
-    f.write(b"activate\n")
-    f.flush()
+    c = Raw(port)
+    assert c.ask("*IDN?").startswith("ISSE&SINE2020,SECoP,")
+    assert c.ask("read nothing:value").startswith('error_read nothing:value ["NoSuchModule"')
+    assert c.ask("change depth:value 1").startswith('error_change depth:value ["ReadOnly"')
+    assert c.ask("change normal_force:target [1,").startswith('error_change normal_force:target ["BadJSON"')
+    out_of_range = c.ask("change normal_force:target 1.0")
+    assert out_of_range.startswith('error_change normal_force:target ["RangeError"')
+    # unknown actions: error_<action> <specifier> (frappy's server; the specification's example)
+    assert c.ask("bogus").startswith('error_bogus  ["ProtocolError"')
+    assert c.ask("meas:volt?").startswith('error_meas:volt?  ["ProtocolError"')
+    assert c.ask('logging normal_force "off"').startswith('error_logging normal_force ["ProtocolError"')
+    # ping with and without an identifier
+    assert c.ask("ping 17").startswith("pong 17 [null,")
+    assert c.ask("ping").startswith("pong  [null,")
+    # a command in the wrong state: Impossible (the instrument is not moving on its own)
+    assert c.ask("do instrument:_start").startswith('error_do instrument:_start ["Impossible"')
+    # module-wise activation: that module's updates only, until it is deactivated
+    c.send("activate normal_force")
+    lines = []
+    while not lines or lines[-1] != "active normal_force":
+        lines.append(c.line())
+    assert all(x.startswith("update normal_force:") for x in lines[:-1]) and len(lines) > 2
+    later = [c.line() for _ in range(5)]
+    assert all(x.startswith("update normal_force:") for x in later), later
+    c.send("deactivate normal_force")
+    while (x := c.line()) != "inactive normal_force":
+        assert x.startswith("update normal_force:")
+    c.send("activate")
     lines = []
     while not lines or lines[-1] != "active":
-        lines.append(f.readline().decode().rstrip("\n"))
-    assert any(x.startswith("update normal_force:value [") for x in lines)
-    assert f.readline().decode().startswith("update ")  # and then one per block
-    f.close()
-    s.close()
+        lines.append(c.line())
+    assert {x.split()[1].split(":")[0] for x in lines[:-1]} == MODULES
+    assert c.line().startswith("update ")  # and then as the poll intervals pass
+    c.close()
+    # a line over 64 KiB: an error reply, then the connection is closed
+    c = Raw(port)
+    c.send(b"read normal_force:value " + b"x" * (70 << 10))
+    assert c.line().startswith('error_read normal_force:value ["ProtocolError"')
+    assert c.f.readline() == b""  # closed
+    c.close()
+
+
+def test_stop_at_the_target_is_harmless_and_a_new_target_moves_the_stage(server_factory):
+    port = free_ports(1)[0]
+    server_factory("--secop", f"127.0.0.1:{port}", speed="realtime").wait_ready()
+    c = Raw(port)
+
+    def value(spec):
+        return json.loads(c.ask(f"read {spec}").split(" ", 2)[2])[0]
+
+    def idle(module):
+        deadline = time.monotonic() + 60
+        while value(f"{module}:status")[0] == 300:
+            assert time.monotonic() < deadline, f"{module} stayed BUSY"
+            time.sleep(0.05)
+
+    assert c.ask("change normal_force:target 5e-3").startswith("changed normal_force:target [0.005,")
+    idle("normal_force")
+    assert c.ask("change drive_speed:target 10e-6").startswith("changed ")  # in contact: it moves
+    idle("drive_speed")
+    assert value("instrument:value") == STATES.index("sliding")
+    assert c.ask("do drive_speed:stop").startswith("done drive_speed:stop ")
+    time.sleep(0.3)
+    assert value("instrument:value") == STATES.index("sliding")  # at the target: nothing changed
+    assert value("drive_speed:value") == pytest.approx(10e-6, rel=0.03)
+    c.ask("do instrument:_stop")  # the stage stops; a new target drives it again
+    assert value("instrument:value") == STATES.index("in_contact")
+    c.ask("change drive_speed:target 20e-6")
+    idle("drive_speed")
+    assert value("drive_speed:value") == pytest.approx(20e-6, rel=0.03)
+    c.close()
