@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from .machine import free_port
+from .machine import free_port, wait_ready
 
 ATTACKS = {
     "garbage frames": "random bytes, 1-200 long",
@@ -332,7 +332,7 @@ def abuse(
     ctx = multiprocessing.get_context("spawn")
     rows = []
     try:
-        _wait_for(endpoint)
+        wait_ready(endpoint, server)
         _fill_ring(endpoint)
         stop_by, out = ctx.Event(), ctx.Queue()
         by = ctx.Process(target=_bystander, args=(endpoint, stop_by, out, mine), daemon=True)
@@ -435,21 +435,6 @@ def _fill_ring(endpoint: str):
         while lfa.status()["time"] - t0 < 70.0:
             time.sleep(0.2)
         lfa.do("sim.time_scale", factor=1)
-
-
-def _wait_for(endpoint: str):
-    from lfa_driver import LFA, LFAError
-
-    deadline = time.monotonic() + 120
-    while True:
-        try:
-            with LFA(endpoint, timeout=1.0, retries=0) as lfa:
-                lfa.identify()
-            return
-        except LFAError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
 
 
 __all__ = ["abuse", "echo_floor", "placements", "ATTACKS"]

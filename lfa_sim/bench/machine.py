@@ -51,6 +51,27 @@ def environment() -> dict:
     }
 
 
+def wait_ready(endpoint: str, proc=None, limit: float = 120.0) -> None:
+    """Until the server at ``endpoint`` answers ``identify`` (it may be compiling its tick loop);
+    RuntimeError if ``proc`` (its process) exits first or ``limit`` s pass."""
+    import time
+
+    from lfa_driver import LFA, LFAError
+
+    deadline = time.monotonic() + limit
+    while True:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"lfa-sim serve exited with status {proc.returncode} before answering")
+        try:
+            with LFA(endpoint, timeout=1.0, retries=0) as lfa:
+                lfa.identify()
+            return
+        except LFAError:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"lfa-sim serve did not answer at {endpoint} within {limit:g} s") from None
+            time.sleep(0.2)
+
+
 def free_port() -> int:
     """A TCP port free on loopback now (for a server the bench starts)."""
     import socket

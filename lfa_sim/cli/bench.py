@@ -1,7 +1,9 @@
 """The benchmarks: ``bench work-precision``, ``realtime``, ``interface``, ``abuse``, ``idle``,
-``sweep``, ``velocity-step``."""
+``secop``, ``sweep``, ``velocity-step``."""
 
 from __future__ import annotations
+
+import statistics
 
 from .common import Parser, add_json, emit, log_for, positive
 
@@ -181,6 +183,26 @@ def cmd_bench_abuse(args) -> int:
     return 0
 
 
+def cmd_bench_secop(args) -> int:
+    from .. import bench
+
+    env = environment()
+    seconds = positive("--seconds", args.seconds, "s")
+    res = bench.secop_bench(seconds, rounds=int(args.rounds), progress=log_for(args))
+    none, many = res["realtime_factor_none"], res["realtime_factor_clients"]
+    lines = [
+        f"SECoP updates to one activated client: {res['lines_per_s_realtime']:.0f} lines/s at real time, "
+        f"{res['lines_per_s_max']:.0f} lines/s at --speed max",
+        f"  the instrument at --speed max: {statistics.median(none):.0f}x real time with no SECoP client, "
+        f"{statistics.median(many):.0f}x with {res['clients']} activated (median of {res['rounds']} rounds "
+        f"in turn); ratio {res['ratio_median']:.3f} "
+        f"({res['ratio_range'][0]:.3f}-{res['ratio_range'][1]:.3f})",
+        f"  clients dropped: {res['clients_dropped']}",
+    ]
+    emit(args, {**res, "environment": env}, "\n".join([describe(env), *lines]))
+    return 0
+
+
 def cmd_bench_cold_start(args) -> int:
     from .. import bench
     from ..bench.coldstart import ENTRIES
@@ -317,6 +339,17 @@ def register(sub) -> None:
     bs.add_argument("--duration", default="20", metavar="S", help="instrument time per point (default 20)")
     add_json(bs)
     bs.set_defaults(func=cmd_bench_sweep)
+    sc = bsub.add_parser(
+        "secop",
+        help="the SECoP node: update lines per client, and the cost of activated clients at --speed max",
+        description="Serve fig6 with --secop; count the update lines a second one activated client "
+        "receives at real time and at --speed max (an lfa-zmq controller sliding), and measure the "
+        "instrument's real-time factor at max with three activated clients against none, in turn.",
+    )
+    sc.add_argument("--seconds", default="6", metavar="S", help="wall time of each measurement (default 6)")
+    sc.add_argument("--rounds", default="5", help="rounds of none/three clients, in turn (default 5)")
+    add_json(sc)
+    sc.set_defaults(func=cmd_bench_secop)
     bd = bsub.add_parser(
         "idle",
         help="what an idle served instrument costs: CPU and instrument time, at --speed max and realtime",
