@@ -33,10 +33,13 @@ from ..numerics.sprung_ros2 import cache as sprung_cache
 from ..numerics.toolbox import N_STATS, S_STEPS, STATUS_TEXT
 from ..physics import material, rate_state, steady
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, Parameters, kernel_vector
+from .contact_point import ContactFinder
 from .layout import (
     APPROACH,
+    CH_DEPTH,
+    CH_NORMAL_FORCE,
+    CH_PIEZO_MONITOR,
     CHANNELS,
-    CONTACT_DETECT,
     E_CMD,
     E_DL,
     E_DN,
@@ -45,6 +48,7 @@ from .layout import (
     E_FNMEAS,
     E_H,
     E_T,
+    E_TPHASE,
     LOADED,
     MANUAL,
     MD_AUTOSTART,
@@ -66,7 +70,6 @@ from .layout import (
     ST_C_LL,
     ST_C_NL,
     ST_C_NN,
-    ST_CONTACT_DETECT,
     ST_MONITOR,
     ST_RETRACTED,
     ST_RTOL,
@@ -141,7 +144,6 @@ class Engine:
         st = np.zeros(N_SETTINGS)
         st[ST_SURFACE] = true.approach.surface_at
         st[ST_APPROACH_SPEED] = nominal.approach.approach_speed
-        st[ST_CONTACT_DETECT] = CONTACT_DETECT
         st[ST_RTOL] = rtol
         st[ST_MONITOR] = daq.adc_range / true.piezo.range
         st[ST_C_NN] = c[0, 0]
@@ -207,12 +209,22 @@ class Engine:
         self.seq = 0
         self.seconds = 0.0
         self.warnings = true.stage.warnings(drive_speed)
+        self.contact_point = ContactFinder()  # the depth channel's zero, at every approach
+        self._fed = 0  # samples of this approach the finder has taken
+        if int(md[MD_PHASE]) == APPROACH:
+            self._arm()
 
     # -- state -------------------------------------------------------------
     @property
     def time(self) -> float:
         """Instrument time of the last sample (s)."""
         return float(self._s.es[E_T])
+
+    def continue_clock(self, t: float):
+        """Start this engine's clock at ``t`` (s), where another one's stopped: an instrument
+        restarted after a failure keeps its time line (and its blocks' times increasing)."""
+        self._s.es[E_T] = float(t)
+        self._s.es[E_TPHASE] = float(t)
 
     @property
     def phase(self) -> str:
@@ -299,6 +311,11 @@ class Engine:
             self.set_setpoint(setpoint)
         self._s.md[MD_PHASE] = APPROACH
         self._s.es[E_FNMEAS] = min(self._s.es[E_FNMEAS], 0.0)
+        self._arm()
+
+    def _arm(self):
+        self.contact_point.arm(self.setpoint)
+        self._fed = 0
 
     def start(self):
         """Drive the stage at the drive speed (in contact)."""
@@ -317,6 +334,7 @@ class Engine:
         self._s.stg[S_COMMAND] = 0.0
         es[E_CMD] = max(es[E_CMD], es[E_EXT])
         self._s.md[MD_PHASE] = RETRACT
+        self.contact_point.disarm()
 
     def home_stage(self):
         """Send the stage back to its origin (a rapid traverse, with the tip retracted)."""
@@ -401,9 +419,14 @@ class Engine:
             raise ParameterError("n", n, "a whole number of samples >= 1")
         t0 = self.time + self.dt
         out = np.empty((n, N_CH))
+        parked = self.retracted
         tick = _time.perf_counter()
         done = advance(n, self._s, self._c, self._w, self._noise, out)
         self.seconds += _time.perf_counter() - tick
+        if parked and self.retracted:
+            self.contact_point.free(out[:done, CH_NORMAL_FORCE])
+        elif self.contact_point.armed and self.contact_point.found is None:
+            self._find_contact(out[:done])
         if done != n:
             code = int(self._s.md[MD_STATUS])
             raise SolverError(
@@ -415,6 +438,24 @@ class Engine:
         block = Block(seq=self.seq, t0=t0, sample_rate=self.sample_rate, data=data)
         self.seq += 1
         return block
+
+    def _find_contact(self, out: np.ndarray):
+        """Look for this approach's contact point in a block; once found, the depth channel's
+        zero is set there, from the onset's sample on (in this block; the next blocks are
+        computed with it)."""
+        es = self._s.es
+        raw = out[:, CH_DEPTH] + es[E_EREF]  # the depth signal before its zero
+        found = self.contact_point.feed(
+            out[:, CH_NORMAL_FORCE], raw, out[:, CH_PIEZO_MONITOR] / self._c.st[ST_MONITOR]
+        )
+        first = self._fed
+        self._fed += out.shape[0]
+        if found is None:
+            return
+        onset, zero = found
+        k = max(0, onset - first)
+        out[k:, CH_DEPTH] = raw[k:] - zero
+        es[E_EREF] = zero
 
     def run(self, seconds: float, block_seconds: float = 1.0):
         """Blocks covering ``seconds`` (s) of instrument time, ``block_seconds`` each."""

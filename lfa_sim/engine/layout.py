@@ -16,7 +16,8 @@ E_TPHASE = 2  # when the present phase began (s)
 E_FNMEAS = 3  # the last measured normal force (N)
 E_CMD = 4  # the piezo command (m)
 E_EXT = 5  # the piezo extension at the end of the last sample (m)
-E_EREF = 6  # the depth channel's zero: piezo monitor less normal deflection at first contact (m)
+E_EREF = 6  # the depth channel's zero: piezo monitor less normal deflection at the contact point (m),
+# found at each approach by the facade's ContactFinder from the measured signals
 E_DL = 7  # last measured deflections (m): the next inversion of the S-curves starts there
 E_DN = 8
 # the last inversions' voltages (V) and the reciprocal slopes of the nominal S-curves there
@@ -31,13 +32,12 @@ N_ENGINE = 13
 MD_PHASE = 0  # one of the phases below
 MD_CONTACT = 1  # 1 while the tip is in contact
 MD_STATUS = 2  # the contact stepper's last failure (numerics status; INCOMPLETE: short output)
-MD_REFSET = 3  # 1 once the depth channel's zero is set
-MD_IDEAL = 4  # 1: an ideal loop (F_n held exactly, the reduced tier)
-MD_RIGID = 5  # 1: a rigid reference sample with a lateral stop (calibration)
-MD_AUTOSTART = 6  # 1: the stage starts by itself after landing and t0 (0: it waits for start())
-MD_SAMPLES = 7  # samples advanced since the engine was made
-MD_RATE_STATE = 8  # 1: a classical rate-and-state contact (no indentation; state variables in y)
-N_MODES = 9
+MD_IDEAL = 3  # 1: an ideal loop (F_n held exactly, the reduced tier)
+MD_RIGID = 4  # 1: a rigid reference sample with a lateral stop (calibration)
+MD_AUTOSTART = 5  # 1: the stage starts by itself after landing and t0 (0: it waits for start())
+MD_SAMPLES = 6  # samples advanced since the engine was made
+MD_RATE_STATE = 7  # 1: a classical rate-and-state contact (no indentation; state variables in y)
+N_MODES = 8
 
 #: status of a step whose dense output did not reach the period's end
 INCOMPLETE = 99
@@ -45,16 +45,15 @@ INCOMPLETE = 99
 # -- float settings ``st`` ----------------------------------------------------------------
 ST_SURFACE = 0  # true piezo extension where the unloaded tip touches the sample (m)
 ST_APPROACH_SPEED = 1  # piezo speed while approaching and retracting (m/s)
-ST_CONTACT_DETECT = 2  # first contact: measured F_n above this fraction of the setpoint (1)
-ST_RTOL = 3  # relative tolerance of the contact integration (1)
-ST_MONITOR = 4  # piezo monitor: volts per metre of extension (V/m)
-ST_C_NN = 5  # compliance of the true unit (m/N), Eq. (18): dz = c_nn F_n + c_nl F_l
-ST_C_NL = 6
-ST_C_LL = 7  # dx = c_ll F_l at F_n = 0
-ST_RETRACTED = 8  # the piezo extension of the retracted tip (m)
-ST_THETA1 = 9  # rate-and-state: the state variables a fresh contact starts with (s)
-ST_THETA2 = 10
-N_SETTINGS = 11
+ST_RTOL = 2  # relative tolerance of the contact integration (1)
+ST_MONITOR = 3  # piezo monitor: volts per metre of extension (V/m)
+ST_C_NN = 4  # compliance of the true unit (m/N), Eq. (18): dz = c_nn F_n + c_nl F_l
+ST_C_NL = 5
+ST_C_LL = 6  # dx = c_ll F_l at F_n = 0
+ST_RETRACTED = 7  # the piezo extension of the retracted tip (m)
+ST_THETA1 = 8  # rate-and-state: the state variables a fresh contact starts with (s)
+ST_THETA2 = 9
+N_SETTINGS = 10
 
 # -- phases -------------------------------------------------------------------------------
 APPROACH, LOADED, SLIDING, MANUAL, RETRACT = 0, 1, 2, 3, 4
@@ -85,7 +84,7 @@ CHANNEL_SPECS = (
     Channel("piezo_monitor", "V", "the piezo amplifier's monitor output"),
     Channel("lateral_force", "N", "lateral force F_l from the heads through the nominal calibration"),
     Channel("normal_force", "N", "normal force F_n from the heads through the nominal calibration"),
-    Channel("depth", "m", "tip depth: piezo extension less normal deflection, zero at first contact"),
+    Channel("depth", "m", "tip depth: piezo extension less normal deflection, zero at the contact point"),
     Channel("piezo_extension", "m", "piezo extension"),
     Channel("stage_position", "m", "position of the sample stage"),
     Channel("true_lateral_force", "N", "the lateral force the unit really applies", simulated=True),
@@ -131,8 +130,6 @@ FLAG_NAMES = {
     FLAG_NO_CONTACT: "tip out of contact",
 }
 
-#: the depth channel's zero: where the measured F_n first exceeds this fraction of the setpoint
-CONTACT_DETECT = 0.02
 #: below this depth (m) a contact whose step size collapses is taken as pulled off
 PULL_OFF_DEPTH = 1e-9
 #: depth (m) from which a tip that reaches the surface starts indenting

@@ -113,7 +113,6 @@ from .layout import (
     MD_IDEAL,
     MD_PHASE,
     MD_RATE_STATE,
-    MD_REFSET,
     MD_RIGID,
     MD_SAMPLES,
     MD_STATUS,
@@ -124,7 +123,6 @@ from .layout import (
     ST_C_LL,
     ST_C_NL,
     ST_C_NN,
-    ST_CONTACT_DETECT,
     ST_MONITOR,
     ST_RETRACTED,
     ST_RTOL,
@@ -515,10 +513,6 @@ def ticks(
         fl_meas = kn[K_LN] * d_n + kn[K_LL] * d_l
         e_mon = vp / pmon
         es[E_FNMEAS] = fn_meas
-        if md[MD_REFSET] == 0 and fn_meas > st[ST_CONTACT_DETECT] * setpoint:
-            # first contact, as the instrument sees it: the depth channel's zero
-            es[E_EREF] = e_mon - d_n
-            md[MD_REFSET] = 1
         # truth
         if rigid:
             if contact:
