@@ -486,7 +486,7 @@ class Device:
         if self._lease_token is not None and now > self._lease_until:
             self._lease_token = None
             if self.state not in ("idle", "fault"):
-                self._trip("the control lease lapsed: the stage was stopped and the tip retracted")
+                self.trip("the control lease lapsed: the stage was stopped and the tip retracted")
 
     # -- writes --------------------------------------------------------------------
     def change(self, name, value):
@@ -513,7 +513,11 @@ class Device:
         if command not in COMMANDS:
             raise LFAError("NoSuchCommand", f"no command {command!r}: one of {', '.join(COMMANDS)}", "name")
         if self.state not in COMMANDS[command].states:
-            raise LFAError("IsBusy", f"{command} is not allowed while {self.state}", "name")
+            raise LFAError(
+                "IsBusy",
+                f"{command} is not allowed while {self.state}{_next_step(command, self.state)}",
+                "name",
+            )
         extra = getattr(self, "_do_" + command.replace(".", "_"))(args)
         return {**(extra or {}), "state": self.state}
 
@@ -609,13 +613,14 @@ class Device:
         self._load(self.scene)
 
     def _do_sim_inject_fault(self, args):
-        self._trip(self._arg("sim.inject_fault", args, "text", "injected fault"))
+        self.trip(self._arg("sim.inject_fault", args, "text", "injected fault"))
 
     def _do_sim_time_scale(self, args):
         f = args.get("factor")
         self.time_scale = float("inf") if f == "max" else float(self._arg("sim.time_scale", args, "factor"))
 
-    def _trip(self, text: str):
+    def trip(self, text: str):
+        """Latch a fault (an interlock tripped): the tip retracts, the stage stops."""
         self.fault = text
         self.engine.retract()
 
@@ -623,14 +628,7 @@ class Device:
     def advance(self) -> dict:
         """The next data block (a dict ready for the codec), after the interlocks."""
         before = self.state
-        try:
-            block = self.engine.advance(self.block_samples)
-        except LfaSimError as exc:
-            # the instrument failed, the device does not: latch it, start over retracted
-            text = f"hardware error: {exc}"
-            self._load(self.scene.name if self.scene.name in scenes.BUILTIN else "table1")
-            self.fault = text
-            block = self.engine.advance(self.block_samples)
+        block = self._step()
         d = block.data
         channels = {k: v for k, v in d.items() if k != "flags" and not k.startswith("true_")}
         flags = d["flags"].astype(np.uint16)
@@ -645,17 +643,41 @@ class Device:
         # interlocks
         if not self.fault:
             if float(np.max(d["normal_force"])) > F_N_LIMIT:
-                self._trip(f"normal force above {F_N_LIMIT:g} N")
+                self.trip(f"normal force above {F_N_LIMIT:g} N")
             elif before in ("approaching", "in_contact", "sliding") and np.any(flags & FLAG_PIEZO_STOP):
-                self._trip("piezo at its range limit")
+                self.trip("piezo at its range limit")
             elif before in ("in_contact", "sliding") and np.any(flags & FLAG_NO_CONTACT):
-                self._trip("contact lost")
+                self.trip("contact lost")
             elif before == "sliding" and np.any(flags & FLAG_STAGE_LIMIT):
-                self._trip("stage at its travel limit (home_stage sends it back)")
+                self.trip("stage at its travel limit (home_stage sends it back)")
         out = {"seq": self.seq, "t0": block.t0, "rate": self.rate, "channels": channels, "state": self.state}
         self.ring.append((self.seq, self.encode(out) if self.encode else out))
         self.seq += 1
         return out
+
+    def _step(self):
+        """The engine's next block.  Whatever fails inside it (the contact integration, a state
+        gone non-finite, a bug) is a hardware error of the instrument, never of the device: the
+        fault latches with its reason, and a fresh engine of the same scene takes over, retracted,
+        on the same clock and in the same session (the blocks keep their order and times)."""
+        e = self.engine
+        try:
+            block = e.advance(self.block_samples)
+            d = block.data
+            total = np.sum(d["normal_force"]) + np.sum(d["lateral_force"]) + np.sum(d["depth"])
+            if not math.isfinite(float(total)):
+                raise FloatingPointError("the instrument's state became non-finite (NaN or infinite samples)")
+            return block
+        except Exception as exc:  # noqa: BLE001 - the device's failure boundary: every failure is a fault
+            known = isinstance(exc, (LfaSimError, FloatingPointError))
+            text = f"hardware error: {exc if known else f'{type(exc).__name__}: {exc}'}"[:300]
+        engine = self.scene.engine()
+        engine.hold()
+        engine.continue_clock(e.time)
+        self.engine = engine
+        self.fault = text
+        self._free.clear()
+        return engine.advance(self.block_samples)
 
     def fetch(self, args: dict):
         """Blocks ``from_seq`` .. ``to_seq`` (inclusive, at most 100) still in the ring, as kept."""
@@ -672,6 +694,22 @@ class Device:
             raise LFAError("RangeError", f"blocks {a}..{b} are not kept (kept: {kept})", "from_seq")
         first = self.ring[0][0]
         return [self.ring[s - first][1] for s in range(a, b + 1)]
+
+
+def _next_step(command: str, state: str) -> str:
+    """What to do first, for a command the state does not allow (the text of its IsBusy)."""
+    allowed = COMMANDS[command].states
+    if state == "fault":
+        return ": clear the fault first, once the tip is retracted (`lfa-sim ctl clear-fault`)"
+    if state in ("approaching", "retracting"):
+        return f": wait until the instrument has finished {state}"
+    if "idle" in allowed and state in ("in_contact", "sliding", "manual"):
+        return ": retract first (`lfa-sim ctl retract`)"
+    if "in_contact" in allowed and state == "idle":
+        return ": approach first (the tip must be in contact)"
+    if state == "sliding" and "in_contact" in allowed:
+        return ": stop the stage first (`lfa-sim ctl stop`)"
+    return ""
 
 
 def _checked(name: str, q: Quantity, value, field: str):

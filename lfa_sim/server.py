@@ -587,20 +587,15 @@ class Server:
     # -- the clock ------------------------------------------------------------------------------
     def _produce(self):
         dev = self.device
-        session = dev.session
-        blk = dev.advance()
+        blk = dev.advance()  # never raises: a failure inside the step latches a fault
         frame = dev.ring[-1][1]
         if self.recorder and not self.recorder.error:
-            self.recorder.add(blk["t0"], blk["channels"], session=dev.session, scene=dev.scene.as_dict())
-            if self.recorder.error:
-                self._log(f"lfa-sim: {self.recorder.error}; serving goes on without it")
-                dev.recording = dict(dev.recording, error=self.recorder.error)
-            elif dev.recording and self.recorder.entries[-1] != dev.recording["entry"]:
-                dev.recording = dict(dev.recording, entry=self.recorder.entries[-1])
-        if dev.session != session:  # the block's engine failed and a new session began
-            frame = self._encode_block(blk)
+            self._record(blk)
         if self.secop:
-            self.secop.after_block(blk, time.time())
+            try:
+                self.secop.after_block(blk, time.time())
+            except Exception as exc:  # noqa: BLE001 - the clock goes on; the SECoP face reports it
+                self._log(f"lfa-sim: the SECoP node failed on a block ({type(exc).__name__}: {exc})")
         self._reply_due_waits()
         self._publish_events()
         try:
@@ -612,6 +607,35 @@ class Server:
                 f"lfa-sim: state {self._state} -> {dev.state}" + (f" ({dev.fault})" if dev.fault else "")
             )
         self._state = dev.state
+
+    def _step(self):
+        """One block; whatever fails in it latches a fault and the server goes on serving."""
+        try:
+            self._produce()
+        except Exception as exc:  # noqa: BLE001 - the server's loop never dies of its own step
+            text = f"internal error in the instrument's step: {type(exc).__name__}: {exc}"[:300]
+            self._log(f"lfa-sim: {text}; the fault is latched, serving goes on")
+            if not self.device.fault:
+                self.device.trip(text)
+
+    def _record(self, blk: dict):
+        """The block into the recording; a failure to write ends the recording, never the server
+        (the file keeps what was written before it, and its state says why)."""
+        dev, rec = self.device, self.recorder
+        try:
+            rec.add(blk["t0"], blk["channels"], session=dev.session, scene=dev.scene.as_dict())
+        except Exception as exc:  # noqa: BLE001 - a writer's failure is the recording's, not the server's
+            try:
+                rec.f.close()  # what was flushed before stays a readable file
+            except Exception:  # noqa: BLE001 - closing what can be closed; the first error is the one kept
+                pass
+            rec.error = f"recording to {rec.path} failed: {type(exc).__name__}: {exc}"[:300]
+        if rec.error:
+            self._log(f"lfa-sim: {rec.error}; serving goes on without it")
+            if dev.recording is not None:
+                dev.recording = dict(dev.recording, error=rec.error)
+        elif dev.recording and rec.entries[-1] != dev.recording["entry"]:
+            dev.recording = dict(dev.recording, entry=rec.entries[-1])
 
     def run(self):
         dev = self.device
@@ -642,7 +666,7 @@ class Server:
             self._serve_secop(ready, now)
             dev.check_lease(now)
             if now >= next_due:
-                self._produce()
+                self._step()
                 next_due = max(next_due + block_wall, now - 5 * block_wall)
             if now - pace[0] > 5.0:  # over 5 s: did instrument time keep the pace asked for?
                 if block_wall and dev.session == pace[2] and scale == dev.pace:

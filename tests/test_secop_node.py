@@ -137,7 +137,7 @@ def test_commands_in_the_wrong_state_are_impossible_busy_or_error(wire):
     assert line.startswith('error_do instrument:_tare ["IsBusy",')
     wire.ask("do instrument:_retract")
     wire.until_idle("instrument")
-    wire.node.device._trip("an interlock")
+    wire.node.device.trip("an interlock")
     (line,) = wire.ask("do instrument:_tare")
     assert line.startswith('error_do instrument:_tare ["IsError",')
 
