@@ -25,9 +25,11 @@ import time
 
 import bluesky.plan_stubs as bps
 import bluesky.plans as bp
+import bluesky.preprocessors as bpp
 from bluesky import RunEngine
 from event_model import DocumentNames, schema_validators
 from lfa_ophyd import LFADevice
+from lfa_ophyd import plan_stubs as stubs
 from ophyd_async.core import init_devices
 
 
@@ -72,6 +74,16 @@ def trace(lfa, seconds=1.0):
     return uid
 
 
+def safely(plan, lfa, stay=False):
+    """``plan``, and then, however it ends (done, failed, aborted), the stage stopped and the tip
+    retracted, unless ``stay`` (the stage is stopped either way)."""
+
+    def after():
+        yield from (stubs.stop_stage(lfa) if stay else stubs.retract(lfa))
+
+    return (yield from bpp.finalize_wrapper(plan, after()))
+
+
 def validated(documents: list):
     """A RunEngine callback: every document schema-checked, and kept in ``documents``."""
 
@@ -87,6 +99,7 @@ def main(argv=None) -> int:
     p.add_argument("plan", choices=("friction-curve", "dynamic-map", "trace"))
     p.add_argument("--endpoint", default="127.0.0.1:5555", help="the instrument (HOST:PORT)")
     p.add_argument("--seconds", type=float, default=10.0, help="trace: seconds recorded (default 10)")
+    p.add_argument("--stay", action="store_true", help="leave the tip in contact (default: retract)")
     a = p.parse_args(argv)
     RE = RunEngine({})  # noqa: N806 - Bluesky's name for it
     docs: list = []
@@ -95,16 +108,16 @@ def main(argv=None) -> int:
         lfa = LFADevice(a.endpoint, name="lfa")
     tick = time.perf_counter()
     if a.plan == "friction-curve":
-        RE(friction_curve(lfa, [2e-6, 5e-6, 12e-6, 28e-6], normal_force=1e-3))
+        RE(safely(friction_curve(lfa, [2e-6, 5e-6, 12e-6, 28e-6], normal_force=1e-3), lfa, a.stay))
         events = [d for n, d in docs if n == "event"]
         for e in events:
             print(f"v_s {e['data']['lfa-drive_speed-setpoint'] * 1e6:6.1f} um/s   "
                   f"F_l {e['data']['lfa-lateral_force_mean'] * 1e3:.4f} mN")  # fmt: skip
     elif a.plan == "dynamic-map":
-        RE(dynamic_map(lfa, [5e-6, 28e-6], [0.5e-3, 5e-3]))
+        RE(safely(dynamic_map(lfa, [5e-6, 28e-6], [0.5e-3, 5e-3]), lfa, a.stay))
         print(f"{sum(n == 'event' for n, _ in docs)} points")
     else:
-        RE(trace(lfa, a.seconds))
+        RE(safely(trace(lfa, a.seconds), lfa, a.stay))
         res = next(d for n, d in docs if n == "stream_resource")
         datum = next(d for n, d in docs if n == "stream_datum")
         n = datum["indices"]["stop"] - datum["indices"]["start"]

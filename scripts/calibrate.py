@@ -27,7 +27,7 @@ import math
 import sys
 
 import numpy as np
-from _common import Progress, fail, measuring, parser, plt, run, write_table
+from _common import Progress, fail, measuring, outputs, parser, plt, run, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -68,18 +68,26 @@ def push(lfa, speed, distance):
     }
 
 
+def _film_back(lfa, info) -> str:
+    """Ended early: the film back under the tip (the simulator's reference sample off)."""
+    if info.get("simulated") and lfa.read("state") == "idle":
+        lfa.do("sim.reference_sample", on=False)
+        return "the film is back under the tip"
+    return ""
+
+
 def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--head-peak", type=float, default=120e-6, help="the heads' S-curve peak w (m)")
     p.add_argument("--load", type=float, default=1e-3, help="F_n of the landing on the reference (N)")
     p.add_argument("--apply", action="store_true", help="load the calibration into the instrument")
     a = p.parse_args(argv)
-    stem = a.out or "calibration"
+    stem = outputs(a.out or "calibration", a.overwrite, (".json", ".h5", ".png"))
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             bar = Progress(3, "calibrating", a.quiet)
-            with measuring(lfa):
+            with measuring(lfa, a.stay, keep=lambda why: _film_back(lfa, info)):
                 if lfa.read("state") != "idle":
                     lfa.retract()
                 if info.get("simulated"):

@@ -32,7 +32,19 @@ import sys
 
 import model
 import numpy as np
-from _common import Progress, classify, fail, log_axis, measuring, parser, plt, run, write_table
+from _common import (
+    Progress,
+    classify,
+    ended,
+    fail,
+    log_axis,
+    measuring,
+    outputs,
+    parser,
+    plt,
+    run,
+    write_table,
+)
 from lfa_driver import LFA, LFAError
 
 
@@ -55,11 +67,12 @@ def main(argv=None) -> int:
     p.add_argument(
         "--offline", metavar="SCENE", default=None,
         help="no instrument: run every point as an independent simulated run of SCENE through "
-        "`lfa-sim sweep` (dask workers; --workers), --settle + --seconds of instrument time each",
+        "`lfa-sim sweep` (dask workers; --workers), as long as the instrument's settling and record "
+        "at its speed",
     )  # fmt: skip
     p.add_argument("--workers", type=int, default=None, help="--offline: dask workers (default: the cores)")
     a = p.parse_args(argv)
-    stem = a.out or "dynamic_map"
+    stem = outputs(a.out or "dynamic_map", a.overwrite)
     forces = sorted(a.forces)
     if a.offline:
         try:
@@ -68,21 +81,26 @@ def main(argv=None) -> int:
             return fail(str(exc))
         return draw(a, stem, grid, info)
     grid = []
+
+    def keep(why):
+        if not grid:
+            return ""
+        draw(a, stem, grid, info, ended(why), quiet=True)
+        return f"{len(grid)} of {len(a.speeds) * len(forces)} points kept in {stem}.h5 (marked incomplete)"
+
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             rate = info["sample_rate"]
             bar = Progress(len(a.speeds) * len(forces), "map", a.quiet)
-            with measuring(lfa):
+            with measuring(lfa, a.stay, keep=keep):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 for vs in a.speeds:
                     lfa.approach(normal_force=forces[0])
                     lfa.set_drive_speed(vs)
                     lfa.start()
-                    # a stick-slip cycle takes about (tens of um of spring) / v_s: record a few
-                    settle = max(a.settle, 60e-6 / vs)
-                    record = max(a.seconds, 120e-6 / vs)
+                    settle, record = durations(vs, a.settle, a.seconds)
                     for fn in forces:
                         lfa.change("normal_force_setpoint", fn)
                         lfa.acquire(seconds=settle)
@@ -99,6 +117,13 @@ def main(argv=None) -> int:
     return draw(a, stem, grid, info)
 
 
+def durations(vs: float, settle: float, seconds: float) -> tuple[float, float]:
+    """``(settle, record)`` (s) at drive speed ``vs``, for the instrument and the offline map
+    alike: a stick-slip cycle takes about (tens of um of spring) / v_s, so the settling covers
+    60 um of stage travel and the record 120 um, at least ``settle`` and ``seconds``."""
+    return max(settle, 60e-6 / vs), max(seconds, 120e-6 / vs)
+
+
 def offline(a, forces):
     """The map from ``lfa-sim sweep`` (one simulated instrument run per point, on dask workers),
     read back from its netCDF-4 file with h5py: the same grid as on the instrument."""
@@ -109,35 +134,47 @@ def offline(a, forces):
 
     import h5py
 
+    regimes, periods, runs = {}, {}, []
     with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "sweep.nc")
-        speeds = "operating.drive_speed=" + ",".join(map(repr, a.speeds))
-        loads = "operating.normal_force=" + ",".join(map(repr, forces))
-        seconds = repr(a.settle + a.seconds)
-        cmd = [sys.executable, "-m", "lfa_sim.cli", "sweep", a.offline, "--grid", speeds, "--grid", loads]
-        cmd += ["--duration", seconds, "--measure", "regime,period_s", "--out", out, "--json"]
-        if a.workers:
-            cmd += ["--workers", str(a.workers)]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0:
-            raise RuntimeError(
-                r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "lfa-sim sweep failed"
-            )
-        with h5py.File(out, "r") as f:
-            regimes = f["regime"].asstr()[()]
-            periods = f["period_s"][()]
-        info = {"offline": a.offline, "sweep": json.loads(r.stdout)}
+        # one sweep per speed, each point as long as the instrument's at that speed
+        for i, vs in enumerate(a.speeds):
+            out = os.path.join(tmp, f"sweep{i}.nc")
+            settle, record = durations(vs, a.settle, a.seconds)
+            loads = "operating.normal_force=" + ",".join(map(repr, forces))
+            cmd = [
+                sys.executable,
+                "-m",
+                "lfa_sim.cli",
+                "sweep",
+                a.offline,
+                "--grid",
+                f"operating.drive_speed={vs!r}",
+            ]
+            cmd += ["--grid", loads, "--duration", repr(settle + record)]
+            cmd += ["--measure", "regime,period_s", "--out", out, "--json"]
+            if a.workers:
+                cmd += ["--workers", str(a.workers)]
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(
+                    r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "lfa-sim sweep failed"
+                )
+            with h5py.File(out, "r") as f:
+                regimes[vs] = f["regime"].asstr()[()][0]  # the one speed's row
+                periods[vs] = f["period_s"][()][0]
+            runs.append(json.loads(r.stdout))
+    info = {"offline": a.offline, "sweeps": runs}
     grid = []
-    for i, vs in enumerate(a.speeds):
+    for vs in a.speeds:
         for j, fn in enumerate(forces):
-            reg = str(regimes[i, j])
-            per = float(periods[i, j]) if np.isfinite(periods[i, j]) else 0.0
+            reg = str(regimes[vs][j])
+            per = float(periods[vs][j]) if np.isfinite(periods[vs][j]) else 0.0
             grid.append((vs, fn, reg == "stick-slip", per, reg != "stick-slip" and reg != "steady"))
     return grid, info
 
 
-def draw(a, stem, grid, info):
-    """The map's file, picture and summary line."""
+def draw(a, stem, grid, info, extra=None, quiet=False):
+    """The map's file, picture and summary line (``extra``: the note's additions)."""
     vs, fn, slip, period, unknown = (np.array([g[i] for g in grid]) for i in range(5))
     params = dict(model.TABLE1, k_l=a.k_l, R=a.R)
     fb = [model.boundary(params, v) for v in vs]
@@ -154,7 +191,7 @@ def draw(a, stem, grid, info):
     known = ~unknown
     agree = float(np.mean(slip[known] == predicted[known])) if known.any() else float("nan")
     write_table(f"{stem}.h5", cols, units, info, "Fig. 5: dynamic map", "stick_slip", "drive_speed",
-                extra={"agreement": agree, "k_l": a.k_l, "R": a.R})  # fmt: skip
+                extra={"agreement": agree, "k_l": a.k_l, "R": a.R, **(extra or {})})  # fmt: skip
     pl = plt()
     fig, ax = pl.subplots(figsize=(6, 4.5), dpi=110)
     steady = known & ~slip
@@ -177,6 +214,8 @@ def draw(a, stem, grid, info):
     fig.tight_layout()
     fig.savefig(f"{stem}.png")
     pl.close(fig)
+    if quiet:
+        return 0
     und = f", {int(unknown.sum())} undetermined" if unknown.any() else ""
     n = len(grid)
     print(f"{n} points, {int(slip.sum())} stick-slip{und}; agreement with Eq. (26): {100 * agree:.0f}%")

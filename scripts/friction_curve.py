@@ -14,8 +14,32 @@ import sys
 
 import model
 import numpy as np
-from _common import Progress, classify, fail, log_axis, measuring, parser, plt, run, write_table
+from _common import (
+    Progress,
+    classify,
+    ended,
+    fail,
+    log_axis,
+    measuring,
+    outputs,
+    parser,
+    plt,
+    run,
+    write_table,
+)
 from lfa_driver import LFA, LFAError
+
+
+def save(a, stem, info, rows, extra=None):
+    """The table of the speeds measured (``extra``: the note's additions, e.g. an early end)."""
+    vs, ff, sd, regimes = (np.array([r[i] for r in rows]) for i in range(4))
+    eq28 = np.array([model.friction_force(model.TABLE1, a.normal_force, v) for v in vs])
+    cols = {"drive_speed": vs, "friction_force": ff, "friction_force_std": sd, "eq28": eq28}
+    units = {"drive_speed": "m/s", "friction_force": "N", "friction_force_std": "N", "eq28": "N"}
+    extra = {"regimes": list(regimes), "normal_force_N": a.normal_force, **(extra or {})}
+    title = "Fig. 7: steady friction force against drive speed"
+    write_table(f"{stem}.h5", cols, units, info, title, "friction_force", "drive_speed", extra=extra)
+    return vs, ff, sd, eq28
 
 
 def main(argv=None) -> int:
@@ -26,12 +50,19 @@ def main(argv=None) -> int:
     p.add_argument("--settle", type=float, default=8.0, help="s of sliding before each record (default 8)")
     p.add_argument("--seconds", type=float, default=3.0, help="s recorded per speed (default 3)")
     a = p.parse_args(argv)
-    stem = a.out or "friction_curve"
+    stem = outputs(a.out or "friction_curve", a.overwrite)
     rows = []
+
+    def keep(why):
+        if not rows:
+            return ""
+        save(a, stem, info, rows, ended(why))
+        return f"{len(rows)} of {len(a.speeds)} speeds kept in {stem}.h5 (marked incomplete)"
+
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
-            with measuring(lfa):
+            with measuring(lfa, a.stay, keep=keep):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
@@ -48,17 +79,9 @@ def main(argv=None) -> int:
                     )
                     bar.update()
                 bar.close()
-                lfa.stop()
-                lfa.retract()
     except LFAError as exc:
         return fail(str(exc))
-    vs, ff, sd, regimes = (np.array([r[i] for r in rows]) for i in range(4))
-    eq28 = np.array([model.friction_force(model.TABLE1, a.normal_force, v) for v in vs])
-    cols = {"drive_speed": vs, "friction_force": ff, "friction_force_std": sd, "eq28": eq28}
-    units = {"drive_speed": "m/s", "friction_force": "N", "friction_force_std": "N", "eq28": "N"}
-    extra = {"regimes": list(regimes), "normal_force_N": a.normal_force}
-    title = "Fig. 7: steady friction force against drive speed"
-    write_table(f"{stem}.h5", cols, units, info, title, "friction_force", "drive_speed", extra=extra)
+    vs, ff, sd, eq28 = save(a, stem, info, rows)
     pl = plt()
     fig, ax = pl.subplots(figsize=(6, 4), dpi=110)
     ax.errorbar(vs * 1e6, ff * 1e3, yerr=sd * 1e3, fmt="o", label="measured (mean, sd)")

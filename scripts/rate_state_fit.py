@@ -18,7 +18,7 @@ units throughout.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -61,6 +61,7 @@ class Fit:
     mu_fit: np.ndarray  # the fit
     success: bool
     message: str
+    flags: list = field(default_factory=list)  # why the values do not describe the contact (the caller's)
 
 
 def model(step: Step, law, a, b, d_c, k, mu_1):

@@ -12,7 +12,19 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from _common import Progress, classify, fail, measuring, parser, plt, run, write_nexus
+from _common import (
+    Progress,
+    TraceFile,
+    classify,
+    fail,
+    measuring,
+    outputs,
+    parser,
+    plt,
+    reason,
+    record_into,
+    run,
+)
 from lfa_driver import LFA, LFAError
 
 
@@ -23,34 +35,42 @@ def main(argv=None) -> int:
     p.add_argument("--settle", type=float, default=10.0, help="s of sliding before recording (default 10)")
     p.add_argument("--seconds", type=float, default=10.0, help="s recorded (default 10)")
     a = p.parse_args(argv)
-    stem = a.out or "fig6_trace"
+    for name in ("normal_force", "settle", "seconds"):
+        if not getattr(a, name) > 0:
+            return fail(f"--{name.replace('_', '-')} = {getattr(a, name)}: expected a number > 0")
+    stem = outputs(a.out or "fig6_trace", a.overwrite)
+    title = f"Fig. 6: F_n = {a.normal_force:g} N, v_s = {a.drive_speed:g} m/s"
+    traces: list = []  # the file, once recording began
+
+    def keep(why):
+        if not traces:
+            return ""
+        traces[0].close(why=reason(why)[0])
+        return f"{traces[0].samples} samples kept in {stem}.h5 (marked incomplete)"
+
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
-            with measuring(lfa):
+            with measuring(lfa, a.stay, keep=keep):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
-                bar = Progress(4, "fig6", a.quiet)
+                bar = Progress(3 + int(np.ceil(a.seconds)), "fig6", a.quiet)
                 lfa.approach(normal_force=a.normal_force)
                 bar.update()
                 lfa.set_drive_speed(a.drive_speed)
                 lfa.start()
                 lfa.acquire(seconds=a.settle)
                 bar.update()
-                data = lfa.acquire(seconds=a.seconds)
-                bar.update()
+                traces.append(TraceFile(f"{stem}.h5", info["channels"], info, title))
+                data = record_into(traces[0], lfa, a.seconds, bar)
                 lfa.stop()
-                lfa.retract()
                 bar.update()
                 bar.close()
     except LFAError as exc:
         return fail(str(exc))
     rate = info["sample_rate"]
     regime, period = classify(data, rate)
-    title = f"Fig. 6: F_n = {a.normal_force:g} N, v_s = {a.drive_speed:g} m/s"
-    write_nexus(
-        f"{stem}.h5", data, info["channels"], info, title, extra={"regime": regime, "period_s": period}
-    )
+    traces[0].close({"regime": regime, "period_s": period})
     pl = plt()
     fig, ax = pl.subplots(1, 3, figsize=(13, 3.8), dpi=110)
     t = data["time"] - data["time"][0]

@@ -25,7 +25,7 @@ import itertools
 import sys
 
 import numpy as np
-from _common import Progress, fail, measuring, parser, plt, run, smooth, write_table
+from _common import Progress, ended, fail, measuring, outputs, parser, plt, run, smooth, write_table
 from lfa_driver import LFA, LFAError
 
 
@@ -124,6 +124,22 @@ def _lfa_sim(args, subprocess, json):
     return json.loads(r.stdout)
 
 
+def save(a, stem, info, rows, extra=None):
+    """The table of the gain pairs measured, and the pair suggested (``extra``: the note's
+    additions, e.g. an early end)."""
+    g, ti, rise, over, settle, exc = (np.array([r[i] for r in rows]) for i in range(6))
+    ok = np.isfinite(settle) & (over < 0.25)
+    best = int(np.argmin(np.where(ok, exc, np.inf))) if ok.any() else None
+    cols = {"gain": g, "integral_time": ti, "rise_time": rise, "overshoot": over, "settling_time": settle,
+            "normal_force_excursion": exc}  # fmt: skip
+    units = {"gain": "m/N", "integral_time": "s", "rise_time": "s", "overshoot": "1", "settling_time": "s",
+             "normal_force_excursion": "1"}  # fmt: skip
+    suggestion = None if best is None else {"gain": float(g[best]), "integral_time": float(ti[best])}
+    write_table(f"{stem}.h5", cols, units, info, "normal-force loop tuning", "normal_force_excursion", "gain",
+                extra={"suggested": suggestion, "step": a.step, **(extra or {})})  # fmt: skip
+    return g, ti, exc, suggestion
+
+
 def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--gains", type=float, nargs="+", default=[2.5e-5, 5e-5, 1e-4], help="P-gains (m/N)")
@@ -139,7 +155,7 @@ def main(argv=None) -> int:
     p.add_argument("--phase-margin", type=float, default=45.0, help="--model: least phase margin (deg)")
     p.add_argument("--gain-margin", type=float, default=6.0, help="--model: least gain margin (dB)")
     a = p.parse_args(argv)
-    stem = a.out or "tune_feedback"
+    stem = outputs(a.out or "tune_feedback", a.overwrite)
     predicted = {}
     if a.model:
         try:
@@ -148,13 +164,21 @@ def main(argv=None) -> int:
             return fail(str(exc))
     rows = []
     traces = {}
+
+    def keep(why):
+        if not rows:
+            return ""
+        save(a, stem, info, rows, ended(why))
+        pairs = len(a.gains) * len(a.integral_times)
+        return f"{len(rows)} of {pairs} gain pairs kept in {stem}.h5 (marked incomplete)"
+
     try:
         with LFA(a.endpoint, timeout=a.timeout) as lfa:
             info = lfa.identify()
             rate = info["sample_rate"]
             pairs = list(itertools.product(a.gains, a.integral_times))
             bar = Progress(len(pairs), "gains", a.quiet)
-            with measuring(lfa):
+            with measuring(lfa, a.stay, keep=keep):
                 if lfa.read("state") == "idle":
                     lfa.do("home_stage")  # a full travel ahead
                 lfa.approach(normal_force=a.normal_force)
@@ -175,20 +199,10 @@ def main(argv=None) -> int:
                     exc = float(np.max(np.abs(d["normal_force"] - a.normal_force)) / a.normal_force)
                     rows.append((gain, ti, rise, over, settle, exc))
                     bar.update()
-                lfa.retract()
             bar.close()
     except LFAError as exc:
         return fail(str(exc))
-    g, ti, rise, over, settle, exc = (np.array([r[i] for r in rows]) for i in range(6))
-    ok = np.isfinite(settle) & (over < 0.25)
-    best = int(np.argmin(np.where(ok, exc, np.inf))) if ok.any() else None
-    cols = {"gain": g, "integral_time": ti, "rise_time": rise, "overshoot": over, "settling_time": settle,
-            "normal_force_excursion": exc}  # fmt: skip
-    units = {"gain": "m/N", "integral_time": "s", "rise_time": "s", "overshoot": "1", "settling_time": "s",
-             "normal_force_excursion": "1"}  # fmt: skip
-    suggestion = None if best is None else {"gain": float(g[best]), "integral_time": float(ti[best])}
-    write_table(f"{stem}.h5", cols, units, info, "normal-force loop tuning", "normal_force_excursion", "gain",
-                extra={"suggested": suggestion, "step": a.step})  # fmt: skip
+    g, ti, exc, suggestion = save(a, stem, info, rows)
     pl = plt()
     fig, ax = pl.subplots(1, 2, figsize=(11, 4), dpi=110)
     for (gg, tt), f in traces.items():
@@ -199,8 +213,9 @@ def main(argv=None) -> int:
     ax[0].legend(fontsize=6)
     sc = ax[1].scatter(g, ti * 1e3, c=exc * 100, s=120, cmap="viridis")
     fig.colorbar(sc, ax=ax[1], label="F_n excursion during slip (%)")
-    if best is not None:
-        ax[1].scatter([g[best]], [ti[best] * 1e3], marker="x", color="r", s=150, label="suggested")
+    if suggestion is not None:
+        gg, tt = suggestion["gain"], suggestion["integral_time"]
+        ax[1].scatter([gg], [tt * 1e3], marker="x", color="r", s=150, label="suggested")
         ax[1].legend(fontsize=8)
     ax[1].set_xscale("log")
     ax[1].set_yscale("log")

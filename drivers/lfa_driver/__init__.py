@@ -459,10 +459,15 @@ class LFA:
         finally:
             sub.close(linger=0)
 
-    def acquire(self, seconds: float, allow_state_change: bool = False, start: float | None = None) -> dict:
+    def acquire(
+        self, seconds: float, allow_state_change: bool = False, start: float | None = None, on_block=None
+    ) -> dict:
         """Exactly ``round(seconds * rate)`` consecutive samples, every channel plus "time";
         ``start``: from the first sample at or after that instrument time (s), which may lie in
         the past (fetched from the ring, which holds the last 60 s) or ahead (waited for).
+        ``on_block(part)``: called with each part of the result (the same dict of channels and
+        "time") as it arrives, in order, so that a caller can write it away before the
+        acquisition ends (the parts together are the result).
 
         Blocks the live stream dropped are fetched from the instrument's ring; if they are gone,
         :class:`LFAError` is raised: never partial data.  The acquisition raises
@@ -481,6 +486,7 @@ class LFA:
         parts: list = []
         state0 = [None]
         offset = 0
+        given = 0  # samples handed to on_block
         for blk, _gap in self.stream(session=info["session"]):
             if controlling and (self._lease_lost or self._token is None):
                 raise LeaseLost(self._lease_lost or "the control lease was released during the acquisition")
@@ -491,7 +497,10 @@ class LFA:
             parts.extend(got)
             if start is not None:
                 offset = max(0, int(math.ceil((start - parts[0]["t0"]) * rate - 1e-6)))
-            if sum(b["channels"]["normal_force"].size for b in parts) - offset >= need:
+            have = sum(b["channels"]["normal_force"].size for b in parts) - offset
+            if on_block is not None:
+                given = self._hand_on(on_block, parts, offset, given, min(have, need), rate)
+            if have >= need:
                 break
         seqs = [b["seq"] for b in parts]
         if seqs != list(range(seqs[0], seqs[0] + len(seqs))):
@@ -503,6 +512,26 @@ class LFA:
         out["time"] = parts[0]["t0"] + (offset + np.arange(need)) / rate
         out["_seq"] = np.array(seqs)
         return out
+
+    @staticmethod
+    def _hand_on(on_block, parts: list, offset: int, given: int, upto: int, rate: float) -> int:
+        """Samples ``given`` .. ``upto`` of the result (counted from ``offset`` into ``parts``) to
+        ``on_block``; returns ``upto``."""
+        if upto <= given:
+            return given
+        lo, hi = offset + given, offset + upto
+        out, n0 = {}, 0
+        for b in parts:
+            n = b["channels"]["normal_force"].size
+            a, z = max(lo, n0), min(hi, n0 + n)
+            if a < z:
+                for k, v in b["channels"].items():
+                    out.setdefault(k, []).append(v[a - n0 : z - n0])
+            n0 += n
+        part = {k: np.concatenate(v) for k, v in out.items()}
+        part["time"] = parts[0]["t0"] + np.arange(lo, hi) / rate
+        on_block(part)
+        return upto
 
     def _next_blocks(self, parts: list, blk: dict, start, rate: float):
         """The blocks to add for a block just received: those the live stream dropped before it

@@ -10,7 +10,7 @@
   piezo extension, over ``window`` s of instrument time) taken at ``trigger``,
   the means of the lateral and normal force and of the depth hinted (a
   BestEffortCallback tables and plots them); the commands ``retract``,
-  ``home_stage``, ``clear_fault`` and ``tare`` as triggerable children
+  ``stop_stage``, ``home_stage``, ``clear_fault`` and ``tare`` as triggerable children
   (``bps.trigger(lfa.retract, wait=True)``, or the stubs of
   :mod:`lfa_ophyd.plan_stubs`).
 * :class:`LFATrace` (``LFADevice.trace``): a flyable detector.  ``kickoff``
@@ -393,6 +393,8 @@ class Command(Device, Triggerable):
             return
         await self._link.need_control()
         try:
+            if self._command == "stop" and (await lfa.read("state")) != "sliding":
+                return  # stopped already
             if self._command == "retract":
                 await lfa.retract()
             elif self._command == "tare":
@@ -485,6 +487,7 @@ class LFADevice(StandardReadable, Triggerable, Stageable):
         self._link = _Link(address)
         self.trace = LFATrace(self._link)
         self.retract = Command(self._link, "retract")
+        self.stop_stage = Command(self._link, "stop")
         self.home_stage = Command(self._link, "home_stage")
         self.clear_fault = Command(self._link, "clear_fault")
         self.tare = Command(self._link, "tare")

@@ -14,6 +14,11 @@ def retract(lfa):
     yield from bps.trigger(lfa.retract, wait=True)
 
 
+def stop_stage(lfa):
+    """Stop the stage (the loop keeps holding the normal force); nothing if it is not sliding."""
+    yield from bps.trigger(lfa.stop_stage, wait=True)
+
+
 def home_stage(lfa):
     """Send the stage back to its origin (the tip retracted)."""
     yield from bps.trigger(lfa.home_stage, wait=True)
@@ -29,4 +34,4 @@ def tare(lfa):
     yield from bps.trigger(lfa.tare, wait=True)
 
 
-__all__ = ["retract", "home_stage", "clear_fault", "tare"]
+__all__ = ["retract", "stop_stage", "home_stage", "clear_fault", "tare"]

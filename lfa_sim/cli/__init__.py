@@ -48,9 +48,25 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("lfa-sim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _pipe_closed()
     except OSError as exc:
         print(f"lfa-sim: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 1
+
+
+def _pipe_closed() -> int:
+    """The reader of the output went away (``lfa-sim ... | head``): end quietly.  What is still
+    buffered for the closed pipe goes to /dev/null, so that the interpreter's own flush at exit
+    does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return 0
 
 
 __all__ = ["main", "build_parser"]

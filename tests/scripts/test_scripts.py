@@ -171,3 +171,22 @@ def test_dynamic_map_offline_through_the_sweep(tmp_path):
     assert r.stdout.startswith("4 points") and (stem.with_suffix(".png")).stat().st_size > 10_000
     with h5py.File(stem.with_suffix(".h5")) as f:
         assert f["entry/data/stick_slip"].shape == (4,)
+
+
+def test_the_offline_map_lengthens_slow_points_as_the_instrument_does(tmp_path):
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from dynamic_map import durations
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    assert durations(2e-6, 15.0, 10.0) == pytest.approx((30.0, 60.0))  # 60 and 120 um at 2 um/s
+    assert durations(28e-6, 15.0, 10.0) == (15.0, 10.0)
+    stem = tmp_path / "slow"
+    r = subprocess.run(
+        [sys.executable, str(SCRIPTS / "dynamic_map.py"), "--offline", "fig6", "--speeds", "2e-6",
+         "--forces", "0.4e-3", "5e-3", "--settle", "15", "--seconds", "10", "--workers", "1",
+         "--out", str(stem)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("2 points") and "undetermined" not in r.stdout, r.stdout
