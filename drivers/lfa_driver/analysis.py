@@ -11,8 +11,11 @@ A record is judged on its **sliding part after the loading transient**:
 2. the loading transient is the stage travel until the lateral force (smoothed
    over 10 ms) first reaches 90% of its largest value in the sliding part: the
    springs loading up to the first static peak, or to steady friction;
-3. what follows must last at least twice the transient, and 0.2 s; otherwise
-   the regime is ``undetermined``, with the reason;
+3. what follows must last at least twice the transient, 0.2 s, and twice the
+   slowest growth or decay time of steady sliding when the caller knows it (the
+   linear analysis's: a run shorter than that has not shown whether its
+   oscillation grows or dies); otherwise the regime is ``undetermined``, with
+   the reason (:func:`too_short`, the rule ``lfa-sim simulate`` applies too);
 4. its second half is judged, unless a flag says the measured F_l is not the
    force there (the lateral head past its peak, its ADC over range, the tip
    out of contact): then ``undetermined``, and why.  Judging it (the first slip, down from the static peak, is
@@ -105,9 +108,53 @@ def oscillation(lateral_force: np.ndarray, sample_rate: float) -> dict:
     return {"regime": regime, "period_s": period, "amplitude_N": a2, "noise_N": noise}
 
 
-def regime(data: dict, sample_rate: float) -> dict:
+def too_short(after_s: float, transient_s: float, slowest_s: float | None = None) -> str:
+    """Why ``after_s`` seconds after a loading transient of ``transient_s`` are too few to tell
+    steady sliding from stick-slip ("" if they are enough): they must last twice the transient,
+    :data:`MIN_JUDGED`, and twice ``slowest_s``, the slowest growth or decay time of steady
+    sliding (1 / |Re| of the eigenvalue with the largest real part), if known."""
+    need = max(2.0 * transient_s, MIN_JUDGED, 2.0 * slowest_s if slowest_s else 0.0)
+    if after_s >= need:
+        return ""
+    parts = [f"twice the transient ({2 * transient_s:.3g} s)"] if transient_s > 0 else []
+    parts.append(f"at least {MIN_JUDGED:g} s")
+    if slowest_s:
+        parts.append(f"twice the slowest growth or decay time of steady sliding ({2 * slowest_s:.3g} s)")
+    after = (
+        f"{after_s:.3g} s after a loading transient of {transient_s:.3g} s"
+        if transient_s > 0
+        else f"{after_s:.3g} s"
+    )
+    needs = f"telling steady sliding from stick-slip needs {need:.3g} s ({', '.join(parts)})"
+    return f"{after}; {needs}: record or run longer"
+
+
+def loading_transient(lateral_force: np.ndarray, sample_rate: float) -> int:
+    """The samples of a slide's loading transient: until the lateral force (smoothed over
+    :data:`SMOOTH`) first reaches :data:`LOADED` of its largest value (the springs loaded up
+    to the first static peak, or to steady friction)."""
+    f = smooth(np.asarray(lateral_force, dtype=float), max(1, int(round(SMOOTH * sample_rate))))
+    if f.size == 0:
+        return 0
+    top = float(np.max(np.abs(f)))
+    loaded = np.nonzero(np.abs(f) >= LOADED * top)[0]
+    return int(loaded[0]) if loaded.size else f.size
+
+
+def slowest_time(eigenvalues) -> float | None:
+    """The slowest growth or decay time of steady sliding (s), 1 / |Re lambda| of the eigenvalue
+    with the largest real part (None if there are none; inf at the stability boundary)."""
+    lam = np.asarray(eigenvalues, dtype=complex)
+    if lam.size == 0:
+        return None
+    re = float(np.max(lam.real))
+    return float("inf") if re == 0.0 else 1.0 / abs(re)
+
+
+def regime(data: dict, sample_rate: float, slowest_s: float | None = None) -> dict:
     """The regime of a record (``data``: channel name -> array, with ``lateral_force`` and
-    ``stage_position``, and ``flags`` if there are any, as ``LFA.acquire`` returns them).
+    ``stage_position``, and ``flags`` if there are any, as ``LFA.acquire`` returns them);
+    ``slowest_s``: the slowest growth or decay time of steady sliding, if known (s).
 
     Returns ``regime`` ("steady", "stick-slip" or "undetermined"), ``why`` (for undetermined),
     ``period_s``, ``amplitude_N``, ``noise_N``, ``judged_s`` (the seconds judged: the end of the
@@ -120,19 +167,12 @@ def regime(data: dict, sample_rate: float) -> dict:
     if part is None:
         out["why"] = "the stage does not slide in this record"
         return out
-    f = smooth(fl[part], max(1, int(round(SMOOTH * sample_rate))))
-    top = float(np.max(np.abs(f)))
-    loaded = np.nonzero(np.abs(f) >= LOADED * top)[0]
-    start = int(loaded[0]) if loaded.size else f.size
+    start = loading_transient(fl[part], sample_rate)
     transient = start / sample_rate
-    left = (f.size - start) / sample_rate
-    need = max(2.0 * transient, MIN_JUDGED)
+    left = (fl[part].size - start) / sample_rate
     out["transient_s"] = transient
-    if left < need:
-        out["why"] = (
-            f"{left:.3g} s of sliding after a loading transient of {transient:.3g} s; "
-            f"the criterion needs {need:.3g} s (twice the transient, and at least {MIN_JUDGED:g} s)"
-        )
+    out["why"] = too_short(left, transient, slowest_s)
+    if out["why"]:
         return out
     rest = fl[part][start:]
     judged = rest[rest.size // 2 :]  # the first slip (from the static peak) is transient too
@@ -148,4 +188,13 @@ def regime(data: dict, sample_rate: float) -> dict:
     return out
 
 
-__all__ = ["regime", "oscillation", "sliding_part", "smooth", "detrend"]
+__all__ = [
+    "regime",
+    "oscillation",
+    "sliding_part",
+    "smooth",
+    "detrend",
+    "too_short",
+    "slowest_time",
+    "loading_transient",
+]

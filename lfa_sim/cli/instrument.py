@@ -18,6 +18,20 @@ MAX_RUN = 3600.0
 JUDGED = ("lateral_force", "stage_position", "normal_force", "depth", "flags")
 
 
+def slowest_time_of(sc) -> float | None:
+    """The slowest growth or decay time of the scene's steady sliding (s), from the linear
+    analysis of Eq. (26) with the unit's lateral spring; None for a rate-and-state contact."""
+    from lfa_driver.analysis import slowest_time
+
+    from ..physics import stability
+    from ..physics.parameters import RATE_STATE_LAWS
+
+    if sc.contact.law in RATE_STATE_LAWS or sc.drive_speed <= 0:
+        return None
+    p = sc.contact.with_(k_l=sc.nominal.springs.k_l)
+    return slowest_time(stability.eigenvalues(p, sc.normal_force, sc.drive_speed))
+
+
 def _acquire(eng, duration: float, writer, bar):
     """Run the engine for ``duration``: the judged channels whole, the flags seen, the seconds
     spent writing."""
@@ -68,7 +82,7 @@ def cmd_run(args) -> int:
     data, flags, t_writing = _acquire(eng, duration, writer, bar)
     wall = time.perf_counter() - t0
     simulating = max(wall - t_writing, 1e-9)  # the speed of the instrument, not of the disk
-    reg = measure.record_regime(data, rate)
+    reg = measure.record_regime(data, rate, slowest_s=slowest_time_of(sc))
     # the numbers below are over what was judged, or (undetermined) over the second half
     judged = measure.judged_part(reg, data["lateral_force"].size, rate)
     part = {k: v[judged] for k, v in data.items()}

@@ -163,7 +163,8 @@ def cmd_simulate(args) -> int:
     lines = (
         _plan_lines(tr.plan)
         + [
-            f"regime: {res['regime']}   period: {per}",
+            f"regime: {res['regime']}   period: {per}"
+            + (f"\n  why undetermined: {res['regime_why']}" if res["regime_why"] else ""),
             f"  lateral force {res['lateral_force_min_N']:.6g} .. {res['lateral_force_max_N']:.6g} N "
             "(second half)",
             f"  depth         {res['depth_min_m']:.6g} .. {res['depth_max_m']:.6g} m",

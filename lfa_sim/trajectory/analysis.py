@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from lfa_driver.analysis import loading_transient, slowest_time, too_short
 
 
 def relative_difference(a, b) -> float:
@@ -12,7 +13,12 @@ def relative_difference(a, b) -> float:
 
 
 def analyse(tr) -> dict:
-    """Regime and limit-cycle numbers over the second half of a run (a :class:`~.run.Trajectory`)."""
+    """Regime and limit-cycle numbers over the second half of a run (a :class:`~.run.Trajectory`).
+
+    ``regime`` is "undetermined" (and ``regime_why`` says why) when the run is too short to
+    tell: after its loading transient it must last twice the transient and twice the slowest
+    growth or decay time of steady sliding from the linear analysis (the rule of ``lfa-sim run``
+    and the acquisition scripts, :func:`lfa_driver.analysis.too_short`)."""
     n = tr.time.size
     half = slice(n // 2, None)
     fl = tr.lateral_force[half]
@@ -31,8 +37,15 @@ def analyse(tr) -> dict:
             # linear interpolation of the crossing times
             tc = t[up] + (m - fl[up]) / (fl[up + 1] - fl[up]) * (t[up + 1] - t[up])
             period = float(np.median(np.diff(tc)))
+    rate = (n - 1) / float(tr.time[-1] - tr.time[0]) if n > 1 else 1.0
+    start = loading_transient(tr.lateral_force, rate)
+    lam = getattr(tr.plan, "slow_eigenvalue", None)
+    slowest = slowest_time([lam]) if lam is not None else None
+    why = too_short((n - start) / rate, start / rate, slowest)
     return {
-        "regime": "stick-slip" if sustained else "steady",
+        "regime": "undetermined" if why else ("stick-slip" if sustained else "steady"),
+        "regime_why": why,
+        "slowest_time_s": slowest,
         "period_s": period,
         "lateral_force_min_N": float(fl.min()),
         "lateral_force_max_N": float(fl.max()),

@@ -27,6 +27,7 @@ class Plan:
     dropped: dict = field(default_factory=dict)  # effect -> estimated relative error
     reasons: list = field(default_factory=list)
     stable: bool = True  # steady sliding linearly stable at the operating point
+    slow_eigenvalue: complex | None = None  # 1/s: of steady sliding, the one with the largest real part
 
 
 def inertia_time(p: Parameters, depth):
@@ -93,7 +94,8 @@ def plan(
         )  # fmt: skip
     fa = facts if facts is not None else _facts(p, normal_force, drive_speed)
     smooth = material.law(exact).smooth
-    pl = Plan(model=model, law=smooth, error_target=error_target, stable=fa.stable)
+    pl = Plan(model=model, law=smooth, error_target=error_target, stable=fa.stable,
+              slow_eigenvalue=fa.slow_eigenvalue)  # fmt: skip
     lam0 = fa.slow_eigenvalue
     if fa.stable:
         tau = float(inertia_time(p, fa.depth))
