@@ -53,7 +53,7 @@ def test_frappy_describes_reads_moves_and_commands(node):
     def updateItem(module, parameter, item):  # noqa: N802 - frappy's callback name
         seen.append(int(item.value[0]))
 
-    c.register_callback(("normal_force", "status"), updateItem=updateItem, callimmediately=False)
+    c.register_callback(("normal_force", "status"), updateItem=updateItem)
     seen.clear()
     c.setParameter("normal_force", "target", 5e-3)
     assert 300 in seen, seen  # (an update of before the change may come first)
@@ -73,7 +73,7 @@ def test_frappy_describes_reads_moves_and_commands(node):
     def speed_status(module, parameter, item):
         seen_speed.append(int(item.value[0]))
 
-    c.register_callback(("drive_speed", "status"), updateItem=speed_status, callimmediately=False)
+    c.register_callback(("drive_speed", "status"), updateItem=speed_status)
     seen_speed.clear()
     c.setParameter("drive_speed", "target", 20e-6)
     assert 300 in seen_speed, seen_speed
