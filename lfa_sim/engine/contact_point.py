@@ -37,6 +37,8 @@ KEEP = 5000  # samples of the free tip kept for the next approach's baseline
 CANDIDATES = 64  # windows looked at per block (the first ones above the threshold)
 HINGE = 90  # samples before the confirming window the onset's fit spans
 POST = 90  # ... and after it (while the force stays below half the setpoint)
+#: samples of the approach kept: the span the onset's fit needs, the line before it and a block
+TAIL = HINGE + CONFIRM + POST + FIT + 2 * SMOOTH + 2000
 
 
 def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -67,6 +69,8 @@ class ContactFinder:
         self._baseline: tuple | None = None  # (mean, spread) of the averaged force
         self._setpoint = 0.0
         self._need = 0  # samples to wait for before looking again
+        self._base = 0  # the index (since arm) of the buffers' first sample
+        self.gave_up = False  # the approach ended without a contact found (see give_up)
 
     def free(self, fn: np.ndarray) -> None:
         """Normal force samples with the tip parked (retracted): the next baseline's."""
@@ -74,9 +78,9 @@ class ContactFinder:
 
     def arm(self, setpoint: float) -> None:
         """An approach to ``setpoint`` (N) begins: its contact point is looked for anew."""
-        self.armed, self.found = True, None
+        self.armed, self.found, self.gave_up = True, None, False
         self._setpoint = float(setpoint)
-        self._need = 0
+        self._need, self._base = 0, 0
         self._fn, self._raw, self._ext = np.zeros(0), np.zeros(0), np.zeros(0)
         self._baseline = self._stats(self._free) if self._free.size >= BASELINE else None
         self._free = np.zeros(0)
@@ -84,6 +88,12 @@ class ContactFinder:
     def disarm(self) -> None:
         self.armed = False
         self._fn, self._raw, self._ext = np.zeros(0), np.zeros(0), np.zeros(0)
+
+    def give_up(self) -> None:
+        """The approach is over (the loop holds the setpoint) and no contact was found: a setpoint
+        below the threshold, or a sample that never rose; the depth's zero stays the last one."""
+        self.disarm()
+        self.gave_up = True
 
     @staticmethod
     def _stats(fn: np.ndarray) -> tuple:
@@ -100,12 +110,13 @@ class ContactFinder:
         self._fn = np.concatenate((self._fn, fn))
         self._raw = np.concatenate((self._raw, raw_depth))
         self._ext = np.concatenate((self._ext, extension))
-        if self._fn.size < self._need:
-            return None
         if self._baseline is None:
             if self._fn.size < BASELINE + CONFIRM:
                 return None
             self._baseline = self._stats(self._fn[:BASELINE])
+        self._trim()
+        if self._base + self._fn.size < self._need:
+            return None
         mean, spread = self._baseline
         threshold = mean + max(SIGMAS * spread, FLOOR)
         m = _moving_mean(self._fn, SMOOTH)
@@ -116,13 +127,21 @@ class ContactFinder:
         for start in np.flatnonzero(run == CONFIRM)[:CANDIDATES]:
             if self._rising(int(start)):
                 if self._fn.size < start + CONFIRM + POST and m[-1] < 0.5 * self._setpoint:
-                    self._need = int(start) + CONFIRM + POST  # the rise's fit wants more of it
+                    self._need = self._base + int(start) + CONFIRM + POST  # the rise's fit wants more
                     return None
                 onset = self._onset(int(start))
-                self.found = (onset, self._zero(onset))
+                self.found = (self._base + onset, self._zero(onset))
                 self._fn, self._raw, self._ext = np.zeros(0), np.zeros(0), np.zeros(0)
                 return self.found
         return None
+
+    def _trim(self) -> None:
+        """Keep the last :data:`TAIL` samples: an onset is found within them, and a slow approach
+        (or one that never touches) costs no more each block than a fast one."""
+        cut = self._fn.size - TAIL
+        if cut > 0:
+            self._fn, self._raw, self._ext = self._fn[cut:], self._raw[cut:], self._ext[cut:]
+            self._base += cut
 
     def _rising(self, start: int) -> bool:
         """Whether the force rises with the extension over the window from ``start``."""

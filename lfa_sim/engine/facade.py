@@ -316,6 +316,7 @@ class Engine:
     def _arm(self):
         self.contact_point.arm(self.setpoint)
         self._fed = 0
+        self._landed = 0  # samples since the approach ended
 
     def start(self):
         """Drive the stage at the drive speed (in contact)."""
@@ -427,6 +428,10 @@ class Engine:
             self.contact_point.free(out[:done, CH_NORMAL_FORCE])
         elif self.contact_point.armed and self.contact_point.found is None:
             self._find_contact(out[:done])
+            if int(self._s.md[MD_PHASE]) != APPROACH:
+                self._landed += done
+                if self._landed > self.sample_rate and self.contact_point.found is None:
+                    self.contact_point.give_up()  # a second past the landing: no contact to find
         if done != n:
             code = int(self._s.md[MD_STATUS])
             raise SolverError(

@@ -127,7 +127,13 @@ def test_growth_or_decay_near_the_boundary(side, expect):
     measured = np.log(a1 / a0) / (tr.time[-n // 16] - tr.time[3 * n // 16])
     assert np.sign(measured) == np.sign(lam.real)
     assert measured == pytest.approx(lam.real, rel=0.2)
-    assert analyse(tr)["regime"] == expect
+    # 40 s are short against the growth or decay time (about 260 s): the run does not name a
+    # regime; one of twice that time does
+    res = analyse(tr)
+    assert res["regime"] == "undetermined" and "slowest growth or decay time" in res["regime_why"]
+    long = simulate(p, fn, 28e-6, 2.2 / abs(lam.real), model="reduced", rtol=1e-9, perturbation=1e-4,
+                    sample_rate=200.0)  # fmt: skip
+    assert analyse(long)["regime"] == expect
 
 
 def test_solver_failure_is_an_error_not_a_truncated_trace():
