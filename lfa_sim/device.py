@@ -22,6 +22,8 @@ bounded ring for ``fetch``.  Tests drive this object without any socket.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import os
 import re
@@ -30,7 +32,7 @@ from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from lfa_protocol import VERSION, VERSIONS, LFAError, Request
+from lfa_protocol import MAX_FETCH, VERSION, VERSIONS, LFAError, Request
 
 from . import __version__, scenes, schema
 from .engine import (
@@ -157,12 +159,14 @@ RETRY_MEMORY = 64  # answers remembered per peer, for retried requests
 RETRY_PEERS = 256  # peers remembered (the least recently heard from is forgotten first)
 RECORD_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 SCENE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+SCENE_BYTES = 64 << 10  # a scene file of a scene folder is read only up to this size
 TARE_BLOCKS = 10  # blocks a tare averages (1 s): the heads' 1/f noise averages down over that
 WAITS_PER_PEER = 16  # pending wait_until per client
-WAITS_ALL = 1024
 MAX_WAIT = 1e6  # s of instrument time a wait may reach ahead
 RING_BLOCKS = 600  # blocks kept for fetch (60 s at 10 blocks per second)
+RING_BYTES = 256 << 20  # ... and at most these bytes of them (at high sample rates, fewer blocks)
 FETCH_BLOCKS = 100  # blocks one fetch returns at most
+FETCH_BYTES = MAX_FETCH  # bytes one fetch returns at most (a reply frame holds 64 MiB)
 
 
 class Device:
@@ -186,7 +190,10 @@ class Device:
         self.time_scale = 1.0  # instrument seconds per wall second; inf: as fast as it runs
         self.recording: dict | None = None  # the server's recording: file, entry, error
         self.recorder_control = None  # the server's hook for do record / stop_recording
-        self._waits: list = []
+        self._waits: dict = {}  # peer -> {request id: version}: the waits pending
+        self._due: list = []  # a heap of (target time, order, peer, id, session, version)
+        self._wait_order = itertools.count()
+        self._ended: list = []  # (peer, id, version) of waits whose session ended
         self._load(scenes.load(scene))
         self.now = now
 
@@ -202,8 +209,11 @@ class Device:
         self.rate = self.engine.sample_rate
         self.block_samples = max(1, int(round(self.block_seconds * self.rate)))
         self.session = secrets.token_hex(8)  # a new scene or a reset is a new session: seq restarts
+        self._ended += [(peer, rid, v) for peer, mine in self._waits.items() for rid, v in mine.items()]
+        self._waits, self._due = {}, []
         self.seq = 0
         self.ring: deque = deque(maxlen=RING_BLOCKS)
+        self._ring_bytes = 0
         self.fault = ""
         names = ("normal_force", "lateral_force", "depth", "piezo_extension", "stage_position")
         self._last = {name: 0.0 for name in names}
@@ -219,8 +229,21 @@ class Device:
             return scenes.load(name)
         for folder in self.scene_dirs:
             path = os.path.join(folder, name + ".toml")
-            if os.path.isfile(path):
+            if not os.path.isfile(path):
+                continue
+            if os.path.islink(path) or os.path.dirname(os.path.realpath(path)) != os.path.realpath(folder):
+                raise LFAError(
+                    "RangeError", f"scene {name!r}: a link, not a scene file of the folder", "scene"
+                )
+            if os.path.getsize(path) > SCENE_BYTES:
+                raise LFAError("RangeError", f"scene {name!r}: over {SCENE_BYTES >> 10} KiB", "scene")
+            try:
                 return scenes.load(path)
+            except LfaSimError:
+                raise LFAError(
+                    "RangeError", f"scene {name!r} in the server's scene folder is not a valid scene "
+                    "(the server's operator can check it with `lfa-sim run FILE`)", "scene",
+                ) from None  # fmt: skip
         offered = list(scenes.BUILTIN) + sorted(
             f[:-5] for d in self.scene_dirs if os.path.isdir(d) for f in os.listdir(d) if f.endswith(".toml")
         )
@@ -294,39 +317,66 @@ class Device:
         }
 
     # -- waiting for instrument time (1.1) -----------------------------------------------
-    def wait_until(self, peer, rid, target, v: str = VERSION) -> dict | None:
+    def wait_until(self, peer, rid, target, v: str = VERSION, session: str | None = None) -> dict | None:
         """The reply now if instrument time has reached ``target`` (s); else None, and the reply
-        comes from :meth:`due_waits` once it has (a repeated id from a peer waits once)."""
+        comes from :meth:`due_waits` once it has (a repeated id from a peer waits once).
+        ``session``: the session the client waits in; another one is refused (the instrument
+        was restarted or reset meanwhile, and its clock is another).
+
+        Each client has at most :data:`WAITS_PER_PEER` pending, the controller's not counted
+        against anyone; a client's waits go with it (:meth:`forget_waits`), so that no client's
+        waits can refuse another's."""
         t = _checked("value", Quantity("s", "instrument time to wait for", 0.0, 1e9), target, "value")
+        if session is not None and session != self.session:
+            raise LFAError(
+                "SessionChanged",
+                f"the instrument began another session ({self.session}, not {session})",
+                "args",
+            )
         if self.engine.time >= t:
             return {"t": self.engine.time}
-        mine = [w for w in self._waits if w[0] == peer]
-        if any(w[1] == rid for w in mine):
+        mine = self._waits.get(peer, {})
+        if rid in mine:
             return None
-        if len(mine) >= WAITS_PER_PEER or len(self._waits) >= WAITS_ALL:
-            raise LFAError("IsBusy", f"at most {WAITS_PER_PEER} waits per client may be pending", "value")
+        if len(mine) >= WAITS_PER_PEER:
+            raise LFAError(
+                "IsBusy",
+                f"this client has {len(mine)} waits pending already (at most {WAITS_PER_PEER})",
+                "value",
+            )
         if t > self.engine.time + MAX_WAIT:
             raise LFAError(
                 "RangeError", f"value = {t!r}: at most {MAX_WAIT:g} s of instrument time ahead", "value"
             )
-        self._waits.append((peer, rid, float(t), self.session, v))
+        mine[rid] = v
+        self._waits[peer] = mine
+        heapq.heappush(self._due, (float(t), next(self._wait_order), peer, rid, self.session, v))
         return None
+
+    def forget_waits(self, peer) -> None:
+        """A client went away: its pending waits are dropped (their replies would go nowhere);
+        the heap of due times is rebuilt when most of it is such dropped waits."""
+        if self._waits.pop(peer, None) is None:
+            return
+        live = sum(len(m) for m in self._waits.values())
+        if len(self._due) > 2 * live + 1024:
+            self._due = [w for w in self._due if w[3] in self._waits.get(w[2], ())]
+            heapq.heapify(self._due)
 
     def due_waits(self):
         """``(peer, id, version, value, error)`` of the waits over: their time reached, or their
         session ended (an error then)."""
-        out, keep = [], []
-        for w in self._waits:
-            peer, rid, t, session, v = w
-            if session != self.session:
-                out.append(
-                    (peer, rid, v, None, LFAError("IsBusy", "the session changed while waiting", "value"))
-                )
-            elif self.engine.time >= t:
-                out.append((peer, rid, v, {"t": self.engine.time}, None))
-            else:
-                keep.append(w)
-        self._waits = keep
+        out = [(peer, rid, v, None, LFAError("SessionChanged", "the session changed while waiting", "value"))
+               for peer, rid, v in self._ended]  # fmt: skip
+        self._ended = []
+        while self._due and self._due[0][0] <= self.engine.time:
+            _, _, peer, rid, _session, v = heapq.heappop(self._due)
+            mine = self._waits.get(peer)
+            if mine is None or mine.pop(rid, None) is None:
+                continue  # its client went away
+            if not mine:
+                del self._waits[peer]
+            out.append((peer, rid, v, {"t": self.engine.time}, None))
         return out
 
     def read(self, name: str):
@@ -620,8 +670,9 @@ class Device:
         self.time_scale = float("inf") if f == "max" else float(self._arg("sim.time_scale", args, "factor"))
 
     def trip(self, text: str):
-        """Latch a fault (an interlock tripped): the tip retracts, the stage stops."""
-        self.fault = text
+        """Latch a fault (an interlock tripped): the tip retracts, the stage stops.  The text is
+        kept printable (no control characters) and at most 300 characters."""
+        self.fault = "".join(ch if ch.isprintable() else " " for ch in str(text))[:300]
         self.engine.retract()
 
     # -- data ----------------------------------------------------------------------
@@ -651,9 +702,19 @@ class Device:
             elif before == "sliding" and np.any(flags & FLAG_STAGE_LIMIT):
                 self.trip("stage at its travel limit (home_stage sends it back)")
         out = {"seq": self.seq, "t0": block.t0, "rate": self.rate, "channels": channels, "state": self.state}
-        self.ring.append((self.seq, self.encode(out) if self.encode else out))
+        self._keep(self.seq, self.encode(out) if self.encode else out)
         self.seq += 1
         return out
+
+    def _keep(self, seq: int, entry):
+        """A block into the ring, which holds at most :data:`RING_BLOCKS` blocks and
+        :data:`RING_BYTES` bytes (the oldest go first)."""
+        if len(self.ring) == self.ring.maxlen:
+            self._ring_bytes -= _size(self.ring[0][1])
+        self.ring.append((seq, entry))
+        self._ring_bytes += _size(entry)
+        while self._ring_bytes > RING_BYTES and len(self.ring) > 1:
+            self._ring_bytes -= _size(self.ring.popleft()[1])
 
     def _step(self):
         """The engine's next block.  Whatever fails inside it (the contact integration, a state
@@ -693,7 +754,22 @@ class Device:
             kept = f"{self.ring[0][0]}..{self.ring[-1][0]}" if self.ring else "none"
             raise LFAError("RangeError", f"blocks {a}..{b} are not kept (kept: {kept})", "from_seq")
         first = self.ring[0][0]
-        return [self.ring[s - first][1] for s in range(a, b + 1)]
+        kept = [self.ring[s - first][1] for s in range(a, b + 1)]
+        size = sum(_size(k) for k in kept)
+        if size > FETCH_BYTES:
+            each = max(1, FETCH_BYTES * len(kept) // size)
+            raise LFAError(
+                "RangeError", f"blocks {a}..{b} are {size / 2**20:.0f} MiB: a fetch carries at most "
+                f"{FETCH_BYTES >> 20} MiB ({each} blocks at this rate)", "to_seq",
+            )  # fmt: skip
+        return kept
+
+
+def _size(entry) -> int:
+    """The bytes a ring entry holds: an encoded frame's length, or a block's arrays."""
+    if isinstance(entry, (bytes, bytearray, memoryview)):
+        return len(entry)
+    return sum(v.nbytes for v in entry["channels"].values()) + 64
 
 
 def _next_step(command: str, state: str) -> str:

@@ -25,8 +25,11 @@ resolution; a status change goes out at once.  Each client's updates are also ca
 The control lease: SECoP has no access control, so the node holds one lfa-zmq lease on behalf
 of its clients.  The first SECoP client that changes something or runs a command takes it (if
 no lfa-zmq client holds it: then SECoP writes are refused with ``Impossible``), the node renews
-it while that client stays connected, and gives it back when it disconnects; other SECoP clients
-may then write too (the lease is the node's).  Reads, ``activate`` and updates are open to every
+it while a client that wrote is live (it sent a request within :data:`LIVE` s, or it reads the
+updates it activated: frappy's client pings after 5 s without a line), lets it lapse when none
+is (a frozen writer: the instrument goes safe, as with a frozen lfa-zmq controller), and gives it
+back when the last writer disconnects; other SECoP clients may write too (the lease is the
+node's).  Reads, ``activate`` and updates are open to every
 client.
 """
 
@@ -61,6 +64,8 @@ RELATIVE = 1e-5
 POLLINTERVAL = S.double("s", 0.1, 120.0)
 DEFAULT_POLL = 0.1  # s: as often as blocks come at real time
 UPDATE_RATE = 200.0  # update lines per second per client, at most (with a burst of twice that)
+#: s within which a client that took the lease must show it lives (a request, or updates read)
+LIVE = 10.0
 #: the states in which a module is busy: a command refused then is IsBusy, otherwise Impossible
 BUSY_STATES = ("approaching", "retracting")
 
@@ -102,6 +107,8 @@ class Module:
 class Connection:
     modules: set = field(default_factory=set)  # the modules whose updates it activated
     wrote: bool = False  # took the lease for the node
+    heard: float = 0.0  # monotonic s of its last request
+    drained: float = 0.0  # monotonic s when it had last read everything it was sent
     sent: dict = field(default_factory=dict)  # (module, parameter) -> the value last sent
     due: dict = field(default_factory=dict)  # module -> wall time its next updates are due
     tokens: float = 2 * UPDATE_RATE
@@ -200,8 +207,26 @@ class Node:
         }  # fmt: skip
 
     # -- connections -----------------------------------------------------------------
-    def connect(self, conn) -> None:
-        self.conns[conn] = Connection()
+    def connect(self, conn, now: float = 0.0) -> None:
+        self.conns[conn] = Connection(heard=now, drained=now)
+
+    def drained(self, conn, now: float) -> None:
+        """``conn`` has read everything it was sent (the shell saw its queues empty)."""
+        c = self.conns.get(conn)
+        if c is not None:
+            c.drained = now
+
+    def live(self, c: Connection, now: float) -> bool:
+        """A client shows it lives by a request within :data:`LIVE` s, or, activated, by reading
+        its updates within :data:`LIVE` s: an open socket alone is not enough."""
+        return now - c.heard <= LIVE or (bool(c.modules) and now - c.drained <= LIVE)
+
+    def idle(self, now: float, limit: float) -> list:
+        """The connections that have sent nothing for ``limit`` s and read no updates as long."""
+        return [
+            conn for conn, c in self.conns.items()
+            if now - c.heard > limit and (not c.modules or now - c.drained > limit)
+        ]  # fmt: skip
 
     def disconnect(self, conn, now: float) -> None:
         c = self.conns.pop(conn, None)
@@ -240,11 +265,16 @@ class Node:
         self._token = None
 
     def tick(self, now: float) -> None:
-        """Renew the node's lease (call every turn of the server's loop)."""
+        """Renew the node's lease while a client that wrote is live (call every turn of the
+        server's loop); a frozen or vanished writer lets it lapse, which makes the instrument
+        safe as a lapsed lfa-zmq lease does."""
         if self._token is None:
             return
         if self.device.lease_token != self._token:
             self._token = None  # lapsed or taken over: the next write takes it again
+            return
+        writers = [c for c in self.conns.values() if c.wrote]
+        if not any(self.live(c, now) for c in writers):
             return
         if now - self._renewed > self.device.lease_time / 4:
             self._ask("lease", now, value="renew", token=self._token)
@@ -298,6 +328,9 @@ class Node:
     # -- requests ----------------------------------------------------------------------
     def handle(self, conn, raw: bytes, now: float, wall: float) -> list:
         """The lines to send (``(connection, bytes)``) in answer to one line from ``conn``."""
+        c = self.conns.get(conn)
+        if c is not None:
+            c.heard = now
         try:
             msg = S.parse(raw)
         except S.SecopError as exc:

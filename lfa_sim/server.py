@@ -16,9 +16,10 @@ controller (the peer that uses the lease) has no such limit.  While the observer
 together are over their budget, at most :data:`THROTTLE_READS` requests are read per
 :data:`THROTTLE_SLICE`.  Request frames are refused before unpacking when longer than
 ``MAX_MESSAGE`` (ZeroMQ drops the peer); a message of more than one frame closes its
-connection, and (without CurveZMQ, whose authenticator answers the handshakes then) the
-server's own ZAP handler refuses new connections from its address for
-:data:`REFUSE_AFTER_MANY_FRAMES`; a peer's queue is bounded (``RCVHWM``); fetched data not yet taken off the
+connection, and (without CurveZMQ, whose authenticator answers the handshakes then) an address
+that sends :data:`FLOOD_MESSAGES` of them within a second has its new connections refused by
+the server's own ZAP handler for :data:`REFUSE_AFTER_MANY_FRAMES`; a peer's queue is bounded
+(``RCVHWM``); fetched data not yet taken off the
 socket by a peer is bounded per peer and in all (:data:`FETCH_PEER`, :data:`FETCH_ALL`).
 
 Security: loopback binds need nothing.  Any other address needs CurveZMQ:
@@ -29,6 +30,7 @@ given for a loopback bind are used too.  The folder is read again when it change
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import ipaddress
@@ -45,19 +47,13 @@ from urllib.parse import urlparse
 import lfa_protocol as P
 import zmq
 from lfa_protocol import LFAError
+from zmq.utils.monitor import recv_monitor_message
 
+from .budgets import BYTE_COST, OBSERVERS_RATE, PEER_BURST, PEER_RATE, TURN_BUDGET
 from .device import Device
 from .errors import ParameterError
 from .schema import units_of
 
-TURN_BUDGET = 0.01  # s of request handling per turn before the clock runs again
-PEER_RATE = 0.05  # s of handling time per wall second one peer may use (its share of a core)
-PEER_BURST = 0.02  # s: the most a peer may use at once
-OBSERVERS_RATE = 0.2  # s per s, all observers together
-#: handling time charged to an observer per byte it sends or is sent (s/B): moving bytes costs the
-#: server's I/O thread and the kernel as much as a request costs its loop (a 10 MB fetch counts as
-#: 20 ms), so that fetches cannot move hundreds of MB/s past the budgets
-BYTE_COST = 2e-9
 THROTTLE_SLICE = 0.001  # s
 THROTTLE_READS = 32  # requests read per slice while the observers are over their budget
 FETCH_PEER = 12 << 20  # bytes of fetched data one peer may have waiting on its socket
@@ -68,6 +64,7 @@ KEY_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 #: a message of many frames (its handshake fails, so nothing it queued is sent); without it a
 #: flood of such messages reconnecting every 100 ms pushed 540 MB/s through the server's core
 REFUSE_AFTER_MANY_FRAMES = 2.0
+FLOOD_MESSAGES = 5  # messages of many frames from one address within a second: a flood
 ZAP_ENDPOINT = "inproc://zeromq.zap.01"  # where libzmq asks whether to admit a connection (RFC 27)
 _WAITING = object()  # a wait_until answered later
 #: the reply to a peer over its budget (the driver waits a little and asks again)
@@ -145,6 +142,7 @@ class ServeOptions:
     record: str | None = None  # an HDF5 file to record every block into
     overwrite: bool = False  # replace an existing recording file
     secop: str | None = None  # HOST:PORT of a SECoP node beside lfa-zmq (loopback only)
+    secop_idle: float = 60.0  # s: a SECoP connection that sends nothing and reads no updates is closed
     data_dir: str = "."  # where do record writes NAME.h5
     scene_dirs: tuple = ()  # folders of scenes sim.load_scene may name
     verbose: bool = False  # log requests and state changes on stderr
@@ -204,11 +202,12 @@ class Server:
         if o.secop:
             from .secop_server import SecopShell
 
-            self.secop = SecopShell(self.device, o.secop, self._log)
+            self.secop = SecopShell(self.device, o.secop, self._log, idle=o.secop_idle)
         self.ctx = zmq.Context()
         self.auth = None
         self.zap = None  # the handler of new connections' handshakes (without CurveZMQ)
         self._refused: dict = {}  # address -> until (monotonic s): its new connections are refused
+        self._bad: dict = {}  # address -> (since, count): its messages of many frames within a second
         self.router = self.ctx.socket(zmq.ROUTER)
         self.pub = self.ctx.socket(zmq.PUB)
         self._configure_sockets(curve)
@@ -224,6 +223,9 @@ class Server:
             raise ParameterError(
                 "--data-bind", self.data_bind, f"an endpoint this machine can bind ({exc})"
             ) from None
+        # the command socket's closed connections, so that a client's waits go with it
+        self.monitor = self.router.get_monitor_socket(zmq.EVENT_DISCONNECTED)
+        self._waiting: dict = {}  # connection's fd -> the clients with waits on it
         self.recorder = None
         if o.record:
             self._start_recording(o.record)
@@ -235,6 +237,7 @@ class Server:
         self._resume = 0.0  # until then (monotonic s) the throttle reads no request
         self._dropped = 0  # connections closed for messages of many frames since the last log line
         self._dropped_logged = -1e9
+        self._failed_logged = -1e9
         self.running = True
         self._keys_stamp = self._folder_stamp(o.client_keys)
         self._state = self.device.state
@@ -326,6 +329,12 @@ class Server:
         if action == "stop":
             if not self.recorder:
                 raise LFAError("IsBusy", "not recording", "name")
+            if self.o.record and os.path.abspath(self.recorder.path) == os.path.abspath(self.o.record):
+                raise LFAError(
+                    "IsBusy", "the server records into its own --record file, which only the operator "
+                    "ends (by stopping the server); do stop_recording ends a recording begun by do record",
+                    "name",
+                )  # fmt: skip
             rec = self.recorder
             t_start, samples = rec.t_start, int(rec.written + rec.n_pending)
             rec.close()
@@ -346,10 +355,16 @@ class Server:
             raise LFAError("RangeError", f"{name}.h5 exists in the data folder: choose another name", "name")
         try:
             self._start_recording(path)
-        except OSError as exc:
-            raise LFAError(
-                "HardwareError", f"cannot record into the data folder: {exc.strerror or exc}", "name"
-            ) from None
+        except Exception as exc:  # noqa: BLE001 - h5py raises several kinds for a file it cannot write
+            if self.recorder is not None:
+                with contextlib.suppress(Exception):
+                    self.recorder.f.close()
+            self.recorder = None
+            dev.recording = None
+            with contextlib.suppress(OSError):
+                os.remove(path)  # what the failed start left would take the name
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise LFAError("HardwareError", f"cannot record into the data folder: {why}", "name") from None
         self._log(f"lfa-sim: recording to {path}")
         return {"file": name + ".h5", "path": os.path.abspath(path), "entry": dev.recording["entry"]}
 
@@ -391,7 +406,8 @@ class Server:
         if p is None:
             p = self.peers[ident] = Peer(stamp=now)
             while len(self.peers) > PEERS:
-                self.peers.popitem(last=False)
+                gone, _ = self.peers.popitem(last=False)
+                self.device.forget_waits(gone)  # the table stays bounded by the peers kept
         else:
             self.peers.move_to_end(ident)
             p.tokens = min(PEER_BURST, p.tokens + (now - p.stamp) * PEER_RATE)
@@ -440,24 +456,34 @@ class Server:
             self.observers.tokens = max(self.observers.tokens - spent, -OBSERVERS_RATE)
 
     def _drop_many_frames(self, frames, now):
-        """Close the connection a message of many frames came in on and, without CurveZMQ, refuse
-        its address's new connections for :data:`REFUSE_AFTER_MANY_FRAMES`; the log says so."""
+        """Close the connection a message of many frames came in on; without CurveZMQ, an
+        address that sends :data:`FLOOD_MESSAGES` such messages within a second has its new
+        connections refused for :data:`REFUSE_AFTER_MANY_FRAMES` (one bad message costs its own
+        connection only, never its neighbours' on the same host); the log says so."""
         conn = _connection_of(frames[-1])
-        if conn is not None and _drop_connection(conn):
-            self._dropped += 1
-            refusing = ""
-            if self.zap is not None:
-                if len(self._refused) >= PEERS:  # addresses rotated: forget the expired
+        if conn is None or not _drop_connection(conn):
+            return
+        self._dropped += 1
+        address = conn[1][0]
+        refusing = ""
+        if self.zap is not None:
+            start, count = self._bad.get(address, (now, 0))
+            start, count = (start, count + 1) if now - start < 1.0 else (now, 1)
+            if len(self._bad) >= PEERS:  # addresses rotated: forget the old counts
+                self._bad = {a: c for a, c in self._bad.items() if now - c[0] < 1.0}
+            self._bad[address] = (start, count)
+            if count >= FLOOD_MESSAGES:
+                if len(self._refused) >= PEERS:  # forget the expired refusals first
                     self._refused = {a: u for a, u in self._refused.items() if u > now}
-                self._refused[conn[1][0]] = now + REFUSE_AFTER_MANY_FRAMES
-                refusing = f"; its new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s"
-            if now - self._dropped_logged > 10.0:
-                self._log(
-                    f"lfa-sim: closed a connection from {conn[1][0]}: a message of {len(frames) - 1} "
-                    f"frames (a request is one frame; {self._dropped} such since the last "
-                    f"note){refusing}"
-                )
-                self._dropped, self._dropped_logged = 0, now
+                self._refused[address] = now + REFUSE_AFTER_MANY_FRAMES
+                refusing = (f"; {count} such from {address} within a second: its new connections refused for "
+                            f"{REFUSE_AFTER_MANY_FRAMES:g} s")  # fmt: skip
+        if refusing or now - self._dropped_logged > 10.0:
+            self._log(
+                f"lfa-sim: closed a connection from {address}: a message of {len(frames) - 1} "
+                f"frames (a request is one frame; {self._dropped} such since the last note){refusing}"
+            )
+            self._dropped, self._dropped_logged = 0, now
 
     def _answer(self, ident, frames, p: Peer, now):
         if len(frames) != 2:
@@ -483,7 +509,7 @@ class Server:
             return
         stamps = self._stamps(req.v)
         try:
-            value = self._value(ident, req, p, now, frame)
+            value = self._value(ident, req, p, now, frame, frames[1])
             if value is _WAITING:
                 return  # answered when instrument time gets there
             out = P.encode_reply(req.id, value, v=req.v, **stamps)
@@ -496,10 +522,15 @@ class Server:
         if req.op in ("change", "do", "lease"):
             self._publish_events()
 
-    def _value(self, ident, req, p: Peer, now, frame):
+    def _value(self, ident, req, p: Peer, now, frame, source=None):
         """The value of a reply (raises LFAError for an error reply)."""
         if req.op == "wait_until":
-            value = self.device.wait_until(ident, req.id, req.value, req.v)
+            session = req.args.get("session") if isinstance(req.args, dict) else None
+            if session is not None and not isinstance(session, str):
+                raise LFAError("WrongType", "args.session: the session's id (a string)", "args")
+            value = self.device.wait_until(ident, req.id, req.value, req.v, session=session)
+            if value is None:
+                self._watch(ident, source)
             return _WAITING if value is None else value
         value = self.device.handle(req, now, peer=ident, digest=_digest(frame))
         if req.client is not None and req.client == self.device.lease_token:
@@ -512,6 +543,27 @@ class Server:
                 value = {k: v for k, v in value.items() if k != "versions"}
                 value["protocol"] = req.v
         return value
+
+    def _watch(self, ident: bytes, source) -> None:
+        """Note the connection a waiting client's request came in on: when it closes, the
+        client's waits go (:meth:`_serve_monitor`)."""
+        try:
+            fd = source.get(zmq.SRCFD) if source is not None else None
+        except (zmq.ZMQError, AttributeError):
+            fd = None
+        if isinstance(fd, int) and fd >= 0:
+            self._waiting.setdefault(fd, set()).add(ident)
+
+    def _serve_monitor(self):
+        """Connections closed: the waits of the clients they carried are dropped."""
+        while True:
+            try:
+                ev = recv_monitor_message(self.monitor, zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            if ev["event"] == zmq.EVENT_DISCONNECTED:
+                for ident in self._waiting.pop(ev["value"], ()):
+                    self.device.forget_waits(ident)
 
     def _fetch(self, ident, req, p: Peer, now, frame):
         """``fetch`` spliced from the ring's frames; refused while this peer (or all peers) has too
@@ -558,7 +610,11 @@ class Server:
             if until is None:
                 reply = [b"200", b"OK", b"anonymous"]
             else:
-                reply = [b"400", b"refused for a while: a message of many frames came from here", b""]
+                reply = [
+                    b"400",
+                    b"refused for 2 s: a flood of messages of many frames came from this address",
+                    b"",
+                ]
             self.zap.send_multipart([b"1.0", req[1], *reply, b""])
 
     def _serve_requests(self, until: float):
@@ -641,6 +697,7 @@ class Server:
         dev = self.device
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
+        poller.register(self.monitor, zmq.POLLIN)
         if self.zap is not None:
             poller.register(self.zap, zmq.POLLIN)
         secop_registered: set = set()
@@ -658,12 +715,9 @@ class Server:
             wait = min(max(0.0, next_due - now), 0.05)  # lease and pace are checked every 50 ms at least
             secop_registered = self._register_secop(poller, secop_registered)
             ready = self._poll(poller, wait if block_wall else 0.0, now)
-            if self.zap is not None and self.zap in ready:
-                self._serve_zap()
-            if self.router in ready:
-                self._serve_requests(min(now + TURN_BUDGET, max(next_due, now + 0.001)))
+            self._guarded(self._serve_ready, ready, min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
-            self._serve_secop(ready, now)
+            self._guarded(self._serve_secop, ready, now)
             dev.check_lease(now)
             if now >= next_due:
                 self._step()
@@ -685,6 +739,28 @@ class Server:
                 keys_checked = now
         self.close()
 
+    def _guarded(self, serve, *args):
+        """Serve, and survive what fails in it (a system out of file descriptors, a bug): the
+        server's log says what, at most every 10 s, and the loop goes on."""
+        try:
+            serve(*args)
+        except Exception as exc:  # noqa: BLE001 - the server's loop never dies of its clients
+            now = time.monotonic()
+            if now - self._failed_logged > 10.0:
+                self._log(f"lfa-sim: serving failed ({type(exc).__name__}: {exc}); serving goes on")
+                self._failed_logged = now
+            time.sleep(0.001)  # a failure that repeats does not spin the core
+
+    def _serve_ready(self, ready: dict, until: float):
+        """The ZeroMQ sockets the poller found ready: handshakes, closed connections, requests
+        (until ``until``, monotonic s)."""
+        if self.zap is not None and self.zap in ready:
+            self._serve_zap()
+        if self.monitor in ready:
+            self._serve_monitor()
+        if self.router in ready:
+            self._serve_requests(until)
+
     def _poll(self, poller, wait: float, now: float) -> dict:
         """The sockets ready within ``wait`` s; while throttled, the command socket is not asked."""
         if now < self._resume:  # throttled: the requests wait, the clock does not
@@ -696,7 +772,7 @@ class Server:
 
     def _serve_secop(self, ready: dict, now: float):
         if self.secop:
-            if ready:
+            if ready or self.secop.pending():
                 self.secop.serve(ready, now, time.time())
             self.secop.tick(now)
 
@@ -724,6 +800,10 @@ class Server:
         self._close_sockets()
 
     def _close_sockets(self):
+        monitor = getattr(self, "monitor", None)
+        if monitor is not None:
+            self.router.disable_monitor()
+            monitor.close(linger=0)
         for s in (self.router, self.pub):
             s.close(linger=100)
         if self.zap is not None:
@@ -786,7 +866,7 @@ def _loading_notice() -> str:
     ticks = os.path.join(os.path.dirname(os.path.abspath(__file__)), "engine", "ticks.py")
     if _cache.is_compiled(ticks, "ticks"):
         return "lfa-sim: loading the instrument"
-    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 5-20 s)"
+    return "lfa-sim: compiling the instrument's tick loop (first run on this machine only, about 10-40 s)"
 
 
 def serve(options: ServeOptions | None = None, **kw):

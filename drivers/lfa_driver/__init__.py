@@ -43,6 +43,8 @@ from lfa_protocol import LFAError
 
 __all__ = ["LFA", "LFAError", "NoServer", "LeaseLost", "SessionChanged", "InstrumentFault", "StateChanged"]
 
+MAX_AHEAD = 3600.0  # s of instrument time an acquisition's start may lie ahead
+WAIT_CHECK = 5.0  # s of a wait_until between two checks that the instrument is there and the same
 ENDPOINT = re.compile(r"(tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}|ipc://.+|inproc://.+)")
 
 
@@ -131,6 +133,7 @@ class LFA:
                 )
             self._curve = (server_public, public, secret)
         self._ctx = zmq.Context.instance()
+        self._closed = False
         self._sock = self._connect()
         self._ids = itertools.count(int.from_bytes(os.urandom(4), "little"))
         self._token: str | None = None
@@ -157,56 +160,78 @@ class LFA:
         return s
 
     # -- plumbing ------------------------------------------------------------------------------
-    def _no_server(self, op: str) -> NoServer:
+    def _no_server(self, op: str, limit: float) -> NoServer:
         hint = " (or its CurveZMQ keys do not match ours)" if self._curve else ""
         return NoServer(
-            f"no server answering at {self.endpoint} within {self.timeout:g} s to {op}{hint}: "
-            "is `lfa-sim serve` running there?"
+            f"no server answering at {self.endpoint} within {limit:g} s to {op}{hint}: is `lfa-sim serve` "
+            "running there? (a server that refused the connection says why in its log)"
         )
 
-    def request(self, op: str, name=None, value=None, args=None, sock=None, token=None, timeout=None):
-        """One request, answered or raised within ``timeout`` (default the driver's); resent with
-        the same id meanwhile."""
+    def request(
+        self, op: str, name=None, value=None, args=None, sock=None, token=None, timeout=None, rid=None
+    ):
+        """One request, answered or raised within ``timeout`` (default the driver's) from when it
+        can be sent (another thread's request on this connection goes first); resent with the
+        same id meanwhile.  A socket that cannot connect (a refused handshake is not retried by
+        ZeroMQ) is made anew within the deadline."""
+        if self._closed:
+            raise LFAError("ProtocolError", f"this connection to {self.endpoint} is closed", "endpoint")
         if self._lease_lost and sock is None and self._token is not None:
             why, self._lease_lost = self._lease_lost, None
             self._token = None
             raise LeaseLost(why)
-        rid = next(self._ids)
+        rid = next(self._ids) if rid is None else rid
         client = token if token is not None else self._token
         frame = P.encode_request(
             P.Request(id=rid, op=op, name=name, value=value, args=args or {}, client=client, v=self.protocol)
         )
         own = sock is None
-        sock = sock or self._sock
         limit = self.timeout if timeout is None else float(timeout)
-        deadline = time.monotonic() + limit
         interval = limit / (self.retries + 1)
         with self._lock if own else _nolock():
+            deadline = time.monotonic() + limit  # from now: the connection is ours
+            unsent = time.monotonic()  # since when it could not be sent
             while True:
+                s = self._sock if own else sock
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
-                if not sock.poll(int(min(left, interval) * 1000) + 1, zmq.POLLOUT):
-                    continue  # not connected (yet): nowhere to send it
+                if not s.poll(int(min(left, interval) * 1000) + 1, zmq.POLLOUT):
+                    if own and time.monotonic() - unsent >= interval:
+                        self._renew_socket()  # not connected: refused, or the server went
+                        unsent = time.monotonic()
+                    continue
                 try:
-                    sock.send(frame, zmq.NOBLOCK)
+                    s.send(frame, zmq.NOBLOCK)
                 except zmq.Again:
                     continue
-                resend = min(deadline, time.monotonic() + interval)
-                while True:
-                    left = resend - time.monotonic()
-                    if left <= 0 or not sock.poll(int(left * 1000) + 1):
-                        break
-                    msg = P.decode_reply(sock.recv())
-                    if msg["id"] != rid:
-                        continue  # a late answer to an earlier request
-                    if not msg["ok"]:
-                        if self._retry_or_raise(P.error_from_reply(msg), own, client, deadline):
-                            break
+                unsent = time.monotonic()
+                msg = self._reply_to(
+                    s, rid, min(deadline, time.monotonic() + interval), own, client, deadline
+                )
+                if msg is not None:
                     if own and "t" in msg:
                         self.stamps = (msg["t"], msg.get("wall"))
                     return msg.get("value")
-        raise self._no_server(op)
+        raise self._no_server(op, limit)
+
+    def _reply_to(self, s, rid, until: float, own: bool, client, deadline: float):
+        """The reply to request ``rid`` on socket ``s`` if it comes before ``until`` (monotonic s),
+        else None (to send it again); an error reply raised, unless it says to ask again."""
+        while True:
+            left = until - time.monotonic()
+            if left <= 0 or not s.poll(int(left * 1000) + 1):
+                return None
+            msg = P.decode_reply(s.recv())
+            if msg["id"] != rid:
+                continue  # a late answer to an earlier request
+            if not msg["ok"] and self._retry_or_raise(P.error_from_reply(msg), own, client, deadline):
+                return None
+            return msg
+
+    def _renew_socket(self):
+        self._sock.close(linger=0)
+        self._sock = self._connect()
 
     def _retry_or_raise(self, err: LFAError, own: bool, client, deadline: float) -> bool:
         """An error reply: True to ask again (over its share of the server: shortly, within the
@@ -228,6 +253,8 @@ class LFA:
         raise err
 
     def close(self):
+        if self._closed:
+            return
         self._stop_heartbeat.set()
         if self._heartbeat:
             self._heartbeat.join(timeout=self.timeout + 1.0)
@@ -237,6 +264,7 @@ class LFA:
             except LFAError:
                 pass
             self._token = None
+        self._closed = True
         self._sock.close(linger=100)
 
     def __enter__(self):
@@ -307,8 +335,8 @@ class LFA:
         self._stop_heartbeat.clear()
         token = self._token
 
-        def renew(sock):
-            self.request("lease", value="renew", sock=sock, token=token)
+        def renew(sock, timeout):
+            self.request("lease", value="renew", sock=sock, token=token, timeout=timeout)
 
         def lost(why):
             self._lease_lost = why
@@ -352,12 +380,46 @@ class LFA:
 
     def wait_until(self, t: float, timeout: float | None = None) -> float:
         """Block until instrument time reaches ``t`` (s); returns the instrument time then.
-        ``timeout`` (wall s) defaults to the driver's plus the instrument time to go at real time."""
+
+        It follows the instrument's clock, whatever its pace: the wait is asked for on a socket
+        of its own (other threads' requests go on meanwhile), and every :data:`WAIT_CHECK` s
+        without an answer the instrument is asked whether it is still there and in the same
+        session.  ``timeout``: a limit in wall seconds (default none).  Raises
+        :class:`NoServer` if the instrument stops answering, :class:`SessionChanged` if it began
+        a new session (a restart, a reset), and ``Timeout`` past ``timeout``."""
         self._need_1_1("wait_until")
-        if timeout is None:
-            now = float(self.status()["time"])
-            timeout = self.timeout + max(0.0, float(t) - now) * 1.5
-        return float(self.request("wait_until", value=float(t), timeout=timeout)["t"])
+        t = float(t)
+        session = self.identify()["session"]
+        rid = next(self._ids)
+        wall_end = None if timeout is None else time.monotonic() + float(timeout)
+        s = self._connect()
+        try:
+            while True:
+                chunk = (
+                    WAIT_CHECK
+                    if wall_end is None
+                    else min(WAIT_CHECK, max(0.05, wall_end - time.monotonic()))
+                )
+                try:
+                    args = {"session": session}
+                    return float(
+                        self.request("wait_until", value=t, args=args, sock=s, timeout=chunk, rid=rid)["t"]
+                    )
+                except NoServer:
+                    pass  # no answer yet: is it there, and the same?
+                except LFAError as exc:
+                    if exc.error_class == "SessionChanged":
+                        raise SessionChanged(exc.text) from None
+                    raise
+                if self.identify()["session"] != session:  # NoServer if it has gone
+                    raise SessionChanged(f"the instrument began a new session while waiting for t = {t:g} s")
+                if wall_end is not None and time.monotonic() >= wall_end:
+                    now = float(self.status()["time"])
+                    raise LFAError(
+                        "Timeout", f"instrument time reached {now:g} s, not {t:g} s, within {timeout:g} s"
+                    )
+        finally:
+            s.close(linger=0)
 
     def record(self, name: str) -> dict:
         """Record every block into the server's data folder as ``NAME.h5``: ``{"file", "entry"}``."""
@@ -480,8 +542,15 @@ class LFA:
         need = int(round(seconds * rate)) if isinstance(seconds, (int, float)) else 0
         if need < 1:
             raise LFAError("RangeError", f"seconds = {seconds!r}: at least one sample", "seconds")
-        if start is not None and not (isinstance(start, (int, float)) and math.isfinite(start)):
-            raise LFAError("WrongType", f"start = {start!r}: an instrument time in s", "start")
+        if start is not None:
+            if isinstance(start, bool) or not (isinstance(start, (int, float)) and math.isfinite(start)):
+                raise LFAError("WrongType", f"start = {start!r}: an instrument time in s", "start")
+            now = float(self.status()["time"])
+            if not (0.0 <= start <= now + MAX_AHEAD):
+                raise LFAError(
+                    "RangeError", f"start = {start!r}: an instrument time from 0 to {MAX_AHEAD:g} s ahead of "
+                    f"now ({now:.6g} s)", "start",
+                )  # fmt: skip
         controlling = self._token is not None
         parts: list = []
         state0 = [None]
@@ -544,16 +613,20 @@ class LFA:
                 if ahead > 0:
                     return None  # the start is still to come
                 first = max(0, blk["seq"] + ahead)
-            return self._fetch(first, blk["seq"] - 1) + [blk]
+            return self._fetch(first, blk["seq"] - 1, blk) + [blk]
         expected = parts[-1]["seq"] + 1
         if blk["seq"] < expected:
             return None
-        return self._fetch(expected, blk["seq"] - 1) + [blk]
+        return self._fetch(expected, blk["seq"] - 1, blk) + [blk]
 
-    def _fetch(self, a: int, b: int) -> list:
+    def _fetch(self, a: int, b: int, like: dict | None = None) -> list:
+        """Blocks ``a`` .. ``b`` from the instrument's ring, in fetches of at most 100 blocks and
+        ``MAX_FETCH`` bytes (``like``: a block of the same size, to count them by)."""
+        size = sum(v.nbytes for v in like["channels"].values()) if like else 0
+        per = max(1, min(100, P.MAX_FETCH // max(size, 1) - 1)) if size else 100
         out = []
-        for lo in range(a, b + 1, 100):
-            out += self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + 99, b)})
+        for lo in range(a, b + 1, per):
+            out += self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + per - 1, b)})
         return out
 
     def _check_states(self, blocks: list, state0: list, allow_state_change: bool):
@@ -567,22 +640,35 @@ class LFA:
 
 
 def heartbeat(connect, renew, period: float, stop: threading.Event, lost) -> threading.Thread:
-    """Renew a control lease every ``period`` s from a thread of its own, over a socket of its
-    own (``connect()``), until ``stop`` is set; ``lost(why)`` once if a renewal is refused.
+    """Renew a control lease every ``period`` s (a quarter of the lease time) from a thread of its
+    own, over a socket of its own (``connect()``), until ``stop`` is set; ``lost(why)`` once if a
+    renewal is refused or none got through for the lease time.  ``renew(sock, timeout)``.
 
     A thread, not a task of an event loop: nothing the caller's loop does (a document callback
-    that blocks it for seconds, a slow writer) can delay a renewal past the lease time.
+    that blocks it for seconds, a slow writer) can delay a renewal past the lease time.  A renewal
+    that gets no answer is sent again on a new socket (a refused handshake is not retried by
+    ZeroMQ), as often as the lease time allows.
     """
 
     def beat():
         s = connect()
+        renewed = time.monotonic()
         try:
             while not stop.wait(period):
-                try:
-                    renew(s)
-                except LFAError as exc:
-                    lost(f"the control lease was lost: {exc}")
-                    return
+                while True:
+                    try:
+                        renew(s, period)
+                        renewed = time.monotonic()
+                        break
+                    except NoServer as exc:
+                        if time.monotonic() - renewed > 4 * period or stop.is_set():
+                            lost(f"the control lease was lost: {exc}")
+                            return
+                        s.close(linger=0)
+                        s = connect()
+                    except LFAError as exc:
+                        lost(f"the control lease was lost: {exc}")
+                        return
         finally:
             s.close(linger=0)
 

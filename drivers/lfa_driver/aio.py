@@ -24,7 +24,7 @@ import zmq
 import zmq.asyncio
 from lfa_protocol import LFAError
 
-from . import ENDPOINT, InstrumentFault, LeaseLost, NoServer, SessionChanged, StateChanged
+from . import ENDPOINT, WAIT_CHECK, InstrumentFault, LeaseLost, NoServer, SessionChanged, StateChanged
 
 
 class AsyncLFA:
@@ -103,14 +103,14 @@ class AsyncLFA:
                 fut.set_result(msg)
 
     # -- requests ------------------------------------------------------------------------
-    async def request(self, op: str, name=None, value=None, args=None, token=None, timeout=None):
+    async def request(self, op: str, name=None, value=None, args=None, token=None, timeout=None, rid=None):
         """One request, answered or raised within ``timeout`` (default the driver's), resent
         with the same id meanwhile; concurrent requests are matched to their replies by id."""
         await self.connect()
         if self._lease_lost and token is None and self._token is not None:
             why, self._lease_lost, self._token = self._lease_lost, None, None
             raise LeaseLost(why)
-        rid = next(self._ids)
+        rid = next(self._ids) if rid is None else rid
         client = token if token is not None else self._token
         frame = P.encode_request(
             P.Request(id=rid, op=op, name=name, value=value, args=args or {}, client=client, v=self.protocol)
@@ -209,8 +209,8 @@ class AsyncLFA:
         beats = LFA(self.endpoint, timeout=self.timeout, retries=self.retries, protocol=self.protocol)
         stop = threading.Event()
 
-        def renew(sock):
-            beats.request("lease", value="renew", sock=sock, token=token)
+        def renew(sock, timeout):
+            beats.request("lease", value="renew", sock=sock, token=token, timeout=timeout)
 
         def lost(why):
             self._lease_lost = why
@@ -268,11 +268,34 @@ class AsyncLFA:
                 await asyncio.sleep(0.05)
 
     async def wait_until(self, t: float, timeout: float | None = None) -> float:
-        """Until instrument time reaches ``t`` (s) (1.1)."""
-        if timeout is None:
-            now = float((await self.status())["time"])
-            timeout = self.timeout + max(0.0, float(t) - now) * 1.5
-        return float((await self.request("wait_until", value=float(t), timeout=timeout))["t"])
+        """Until instrument time reaches ``t`` (s) (1.1), following the instrument's clock as
+        :meth:`lfa_driver.LFA.wait_until` does: asked again every ``WAIT_CHECK`` s, with a check
+        that the instrument is there and in the same session; ``timeout`` in wall s (default none)."""
+        t = float(t)
+        session = (await self.identify())["session"]
+        rid = next(self._ids)
+        loop = asyncio.get_running_loop()
+        wall_end = None if timeout is None else loop.time() + float(timeout)
+        while True:
+            chunk = WAIT_CHECK if wall_end is None else min(WAIT_CHECK, max(0.05, wall_end - loop.time()))
+            try:
+                reply = await self.request(
+                    "wait_until", value=t, args={"session": session}, timeout=chunk, rid=rid
+                )
+                return float(reply["t"])
+            except NoServer:
+                pass
+            except LFAError as exc:
+                if exc.error_class == "SessionChanged":
+                    raise SessionChanged(exc.text) from None
+                raise
+            if (await self.identify())["session"] != session:
+                raise SessionChanged(f"the instrument began a new session while waiting for t = {t:g} s")
+            if wall_end is not None and loop.time() >= wall_end:
+                now = float((await self.status())["time"])
+                raise LFAError(
+                    "Timeout", f"instrument time reached {now:g} s, not {t:g} s, within {timeout:g} s"
+                )
 
     async def acquire(
         self, seconds: float, start: float | None = None, allow_state_change: bool = False
@@ -335,16 +358,18 @@ class AsyncLFA:
                 if ahead > 0:
                     return None
                 first = max(0, blk["seq"] + ahead)
-            return await self._fetch(first, blk["seq"] - 1) + [blk]
+            return await self._fetch(first, blk["seq"] - 1, blk) + [blk]
         expected = parts[-1]["seq"] + 1
         if blk["seq"] < expected:
             return None
-        return await self._fetch(expected, blk["seq"] - 1) + [blk]
+        return await self._fetch(expected, blk["seq"] - 1, blk) + [blk]
 
-    async def _fetch(self, a, b):
+    async def _fetch(self, a, b, like=None):
+        size = sum(v.nbytes for v in like["channels"].values()) if like else 0
+        per = max(1, min(100, P.MAX_FETCH // max(size, 1) - 1)) if size else 100
         out = []
-        for lo in range(a, b + 1, 100):
-            out += await self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + 99, b)})
+        for lo in range(a, b + 1, per):
+            out += await self.request("fetch", args={"from_seq": lo, "to_seq": min(lo + per - 1, b)})
         return out
 
 

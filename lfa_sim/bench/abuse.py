@@ -1,6 +1,6 @@
 """``lfa-sim bench abuse``: the served instrument under attack, one attack at a time.
 
-A server runs fig6 at real time.  A well-behaved *bystander* holds the control
+A server runs fig6 at real time, with its SECoP node.  A well-behaved *bystander* holds the control
 lease, slides at 10 um/s, pings the command socket every 10 ms and subscribes to
 the data.  Then each attack runs for ``seconds`` from eight attacker processes at
 full rate (as fast as the server takes their frames).  Each row says what was
@@ -39,6 +39,10 @@ ATTACKS = {
     "fetch the ring": "fetches of 100 blocks, read",
     "lease races": "lease acquire, renew and release with made-up tokens",
     "connect and close": "a new connection for every request",
+    "SECoP line flood": "64 KiB writes of 'activate' and 'ping' lines to the SECoP node, the replies read",
+    "SECoP connections": "SECoP connections opened and held idle, as many as are taken",
+    "wait table": "wait_until far ahead, 16 per connection, a new connection every 16",
+    "a bad message now and then": "one message of 3 frames every 1.5 s per attacker, then a ping",
 }
 
 
@@ -62,12 +66,13 @@ def _heavy_frame() -> bytes:
 class _Attack:
     """One attacker's socket and its frames; ``send(n)`` sends the n-th message of ``kind``."""
 
-    def __init__(self, kind: str, endpoint: str):
+    def __init__(self, kind: str, endpoint: str, secop_port: int | None = None):
         import lfa_protocol as P
         import zmq
 
         self.P, self.zmq = P, zmq
-        self.kind, self.endpoint = kind, endpoint
+        self.kind, self.endpoint, self.secop_port = kind, endpoint, secop_port
+        self.held: list = []  # SECoP connections held open
         self.rng = np.random.default_rng(os.getpid())
         self.s = self.sock()
         if kind == "fetch, never read":
@@ -111,6 +116,47 @@ class _Attack:
             self.request(n, "ping")
             s.poll(100)
             self.reconnect()
+        elif kind.startswith("SECoP"):
+            self.secop(n)
+        elif kind == "wait table":
+            if n % 16 == 0:
+                self.reconnect()
+            self.request(n, "wait_until", value=1e8)
+        elif kind == "a bad message now and then":
+            s.send_multipart([b"\x01" * 100] * 3, NB)
+            time.sleep(1.5)
+            self.reconnect()
+            self.request(n, "ping")
+
+    def secop(self, n: int):
+        import socket
+
+        if self.kind == "SECoP connections":
+            try:
+                self.held.append(socket.create_connection(("127.0.0.1", self.secop_port), timeout=1))
+            except OSError:
+                pass
+            time.sleep(0.05)
+            return
+        if not self.held:
+            c = socket.create_connection(("127.0.0.1", self.secop_port), timeout=1)
+            c.setblocking(False)
+            self.held.append(c)
+            self.chunk = (b"activate\n" + b"ping x\n") * (65536 // 16)
+        c = self.held[0]
+        try:
+            c.send(self.chunk)
+        except (BlockingIOError, InterruptedError):
+            time.sleep(0.001)
+        except OSError:
+            self.held = []  # closed by the node: open another
+        try:
+            while c.recv(1 << 20):
+                pass
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self.held = []
 
     def fetch(self, n: int):
         if self.seq is None:
@@ -146,7 +192,7 @@ def placements(placement: str) -> tuple[set | None, set | None]:
     return None, None
 
 
-def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None):
+def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None, secop_port=None):
     """One attacker process: sends ``kind`` as fast as the server takes it, until ``stop``.
 
     It runs in the scheduler's idle class (or at the lowest priority): on a machine of two
@@ -158,7 +204,7 @@ def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None):
     _place(cpus)
     _lowest_priority()
     parent = os.getppid()
-    a = _Attack(kind, endpoint)
+    a = _Attack(kind, endpoint, secop_port)
     ready.release()  # set up (its imports, its core, its priority): the attack starts on ``go``
     go.wait()
     n = 0
@@ -185,6 +231,8 @@ def _attacker(kind: str, endpoint: str, go, stop, ready, counter, cpus=None):
     with counter.get_lock():
         counter.value += n
     a.s.close(linger=0)
+    for c in a.held:
+        c.close()
 
 
 def _bystander(endpoint: str, stop, out, cpus=None):
@@ -319,10 +367,11 @@ def abuse(
         if name not in ATTACKS:
             raise ValueError(f"attack: {name!r}; expected one of {', '.join(ATTACKS)}")
     mine, theirs = placements(placement)
-    p1, p2 = free_port(), free_port()
+    p1, p2, ps = free_port(), free_port(), free_port()
     endpoint = f"tcp://127.0.0.1:{p1}"
     cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", "fig6", "--bind", endpoint,
-           "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime"]  # fmt: skip
+           "--data-bind", f"tcp://127.0.0.1:{p2}", "--speed", "realtime",
+           "--secop", f"127.0.0.1:{ps}"]  # fmt: skip
     server = subprocess.Popen(
         cmd,
         stdout=subprocess.DEVNULL,
@@ -349,7 +398,7 @@ def abuse(
             before = _rss(server.pid)
             go, stop, ready, counter = ctx.Event(), ctx.Event(), ctx.Semaphore(0), ctx.Value("q", 0)
             procs = [
-                ctx.Process(target=_attacker, args=(kind, endpoint, go, stop, ready, counter, theirs))
+                ctx.Process(target=_attacker, args=(kind, endpoint, go, stop, ready, counter, theirs, ps))
                 for _ in range(attackers)
             ]
             for p in procs:

@@ -38,12 +38,13 @@ def cmd_serve(args) -> int:
 
     speed = _speed(args.speed)
     lease = positive("--lease-time", args.lease_time, "s", high=3600)
+    idle = positive("--secop-idle", args.secop_idle, "s", low=1.0, high=86400.0)
     serve(
         ServeOptions(
             scene=args.scene, bind=args.bind, data_bind=args.data_bind, speed=speed, lease_time=lease,
             server_key=args.server_key, client_keys=args.client_keys, record=args.record,
             overwrite=args.overwrite, scene_dirs=tuple(args.scenes or ()), verbose=args.verbose,
-            secop=args.secop, data_dir=args.data_dir,
+            secop=args.secop, secop_idle=idle, data_dir=args.data_dir,
         )
     )  # fmt: skip
     return 0
@@ -170,6 +171,10 @@ def register(sub) -> None:
     sv.add_argument(
         "--secop", default=None, metavar="HOST:PORT",
         help="serve a SECoP node too (line-based JSON over TCP, e.g. 127.0.0.1:10767; loopback only)",
+    )  # fmt: skip
+    sv.add_argument(
+        "--secop-idle", default="60", metavar="S",
+        help="close a SECoP connection that has sent nothing and read no updates for S s (default 60)",
     )  # fmt: skip
     sv.add_argument("-v", "--verbose", action="store_true", help="log requests and state changes on stderr")
     sv.add_argument("--server-key", default=None, help="the server's CurveZMQ NAME.key_secret file")

@@ -39,7 +39,9 @@ N_FILTER_STATE = 6
 
 @dataclass(frozen=True)
 class Acquisition:
-    sample_rate: float = quantity(10e3, "Hz", 100.0, 1e6, "acquisition rate")
+    # at most 100 kHz: the device's ring keeps 60 s of blocks for fetch, and a block at 1 MHz
+    # is 7 MB (a real LFA samples at 10 kHz)
+    sample_rate: float = quantity(10e3, "Hz", 100.0, 1e5, "acquisition rate")
     oversampling: int = quantity(4, "1", 1, 64, "analog evaluations per sample period")
     antialias_cutoff: float = quantity(
         0.4, "1", 0.05, 0.5, "cut-off of the 2nd-order Butterworth anti-alias filter / sample rate"

@@ -29,9 +29,10 @@ VERSIONS = ("lfa-zmq/1.0", "lfa-zmq/1.1")
 BLOCK_VERSION = "lfa-zmq/1.0"
 MAX_MESSAGE = 1 << 14  # bytes, a request frame: refused before it is unpacked
 MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
-MAX_TEXT = 1000  # characters of an error text (the string limit of a frame is 4096)
+MAX_FETCH = 48 << 20  # bytes of blocks one fetch returns at most (a client asks for fewer blocks)
+MAX_TEXT = 1000  # characters of an error text
 LIMITS = dict(
-    max_str_len=1 << 12,
+    max_str_len=MAX_MESSAGE,  # a string in a request is bounded by its frame (sim.load_scene's TOML)
     max_bin_len=MAX_BLOCK,
     max_array_len=1 << 12,
     max_map_len=1 << 10,
@@ -376,6 +377,7 @@ __all__ = [
     "MAX_MESSAGE",
     "ERROR_CLASSES",
     "MAX_BLOCK",
+    "MAX_FETCH",
     "MAX_TEXT",
     "cut",
     "encode_blocks_reply",

@@ -503,11 +503,9 @@ def test_the_bytes_an_observer_fetches_count_against_its_budget(server_factory):
 
 
 def test_a_message_of_many_frames_closes_its_connection_and_says_why(server_factory):
-    from lfa_sim.server import REFUSE_AFTER_MANY_FRAMES
-
     srv = server_factory().wait_ready()
     ctx = zmq.Context.instance()
-    watched = zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+    watched = zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED
 
     def watched_dealer():
         d = ctx.socket(zmq.DEALER)
@@ -522,33 +520,24 @@ def test_a_message_of_many_frames_closes_its_connection_and_says_why(server_fact
         return seen
 
     s, events = watched_dealer()
-    late, late_events = watched_dealer()
     s.connect(srv.endpoint)
     try:
         assert events_until(events, zmq.EVENT_CONNECTED)[-1] == zmq.EVENT_CONNECTED
         s.send_multipart([b"\x01" * 1000] * 20)
-        dropped = time.monotonic()
         assert zmq.EVENT_DISCONNECTED in events_until(events, zmq.EVENT_DISCONNECTED)  # the server ends it
         while s.poll(200):  # the error reply, where it got out before the connection closed
             assert P.decode_reply(s.recv())["error"]["class"] == "ProtocolError"
-        # and refuses this address's new connections for a while: their handshakes fail, so a
-        # flood of such messages cannot even be sent; the socket's own attempt again, and another's
-        assert zmq.EVENT_HANDSHAKE_FAILED_AUTH in events_until(events, zmq.EVENT_HANDSHAKE_FAILED_AUTH)
-        late.connect(srv.endpoint)
-        assert zmq.EVENT_HANDSHAKE_FAILED_AUTH in events_until(late_events, zmq.EVENT_HANDSHAKE_FAILED_AUTH)
-        assert time.monotonic() - dropped < REFUSE_AFTER_MANY_FRAMES
-        # after it, a new connection from here is served as ever
-        time.sleep(max(0.0, dropped + REFUSE_AFTER_MANY_FRAMES + 0.2 - time.monotonic()))
-        with LFA(srv.endpoint, timeout=10) as lfa:
+        # one bad message costs its own connection only: a new one from here is served at once
+        # (a flood of them is refused a while: test_abuse_faces)
+        with LFA(srv.endpoint, timeout=10, retries=0) as lfa:
             assert lfa.identify()["simulated"]
     finally:
-        for sock, mon in ((s, events), (late, late_events)):
-            sock.disable_monitor()
-            mon.close(linger=0)
-            sock.close(linger=0)
+        s.disable_monitor()
+        events.close(linger=0)
+        s.close(linger=0)
     log = srv.log()
     assert "a message of 20 frames (a request is one frame" in log  # the server's log says why
-    assert f"new connections refused for {REFUSE_AFTER_MANY_FRAMES:g} s" in log
+    assert "new connections refused" not in log
 
 
 # -- low ------------------------------------------------------------------------------------------
@@ -648,11 +637,14 @@ def test_the_refused_addresses_stay_bounded(monkeypatch):
     monkeypatch.setattr(server, "_connection_of", lambda frame: (3, (peer["address"], 4000)))
     monkeypatch.setattr(server, "_drop_connection", lambda conn: True)
     logged = []
-    srv = SimpleNamespace(zap=object(), _refused={}, _dropped=0, _dropped_logged=-1e9, _log=logged.append)
+    srv = SimpleNamespace(
+        zap=object(), _refused={}, _bad={}, _dropped=0, _dropped_logged=-1e9, _log=logged.append
+    )
     frames = [b"id", b"a", b"b"]
     for i in range(3 * server.PEERS):
         peer["address"] = f"10.0.{i // 256}.{i % 256}"
-        server.Server._drop_many_frames(srv, frames, now=i * server.REFUSE_AFTER_MANY_FRAMES / 100)
-    assert len(srv._refused) <= server.PEERS
+        for _ in range(server.FLOOD_MESSAGES):  # a flood from each address: each is refused
+            server.Server._drop_many_frames(srv, frames, now=i * server.REFUSE_AFTER_MANY_FRAMES / 100)
+    assert len(srv._refused) <= server.PEERS and len(srv._bad) <= server.PEERS
     assert peer["address"] in srv._refused  # the latest is refused
-    assert logged and "refused for" in logged[0]
+    assert any("refused for" in line for line in logged)

@@ -209,8 +209,6 @@ def test_after_the_fuzzer_the_instrument_is_as_it_was(fuzz_target):
 
 
 def test_oversized_and_multipart_frames_are_refused(server_factory):
-    from lfa_sim.server import REFUSE_AFTER_MANY_FRAMES
-
     srv = server_factory().wait_ready()
     ctx = zmq.Context.instance()
     s = ctx.socket(zmq.DEALER)
@@ -218,10 +216,8 @@ def test_oversized_and_multipart_frames_are_refused(server_factory):
     s.connect(srv.endpoint)
     t = None
     try:
-        s.send_multipart([b"a", b"b"])  # more than one frame: the server drops the connection
-        # and refuses this address's new connections for a while; after it, a new socket is
-        # answered as ever (test_abuse follows the refusal itself)
-        time.sleep(REFUSE_AFTER_MANY_FRAMES + 0.3)
+        s.send_multipart([b"a", b"b"])  # more than one frame: the server drops the connection;
+        # a new socket from the same address is answered as ever (test_abuse_faces follows a flood)
         t = ctx.socket(zmq.DEALER)
         t.setsockopt(zmq.LINGER, 0)
         t.connect(srv.endpoint)
