@@ -176,6 +176,14 @@ def _raiser(exc_type):
     return handler
 
 
+def _unraisable(info, default=sys.unraisablehook):
+    """A signal's exception swallowed by a callback is not printed: it is raised again (see
+    :class:`_Signalled`); anything else is reported as Python would."""
+    if isinstance(info.exc_value, (Terminated, KeyboardInterrupt)):
+        return
+    default(info)
+
+
 def handled():
     """The signal's exception was taken: no more of it."""
     _Signalled.done.set()
@@ -188,6 +196,7 @@ def run(main) -> int:
 
     signal.signal(signal.SIGTERM, _raiser(Terminated))
     signal.signal(signal.SIGINT, _raiser(KeyboardInterrupt))
+    sys.unraisablehook = _unraisable
     try:
         return main()
     except Stopped as exc:
