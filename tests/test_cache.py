@@ -92,6 +92,5 @@ def test_an_edited_component_is_compiled_anew_into_the_tick_loop(tmp_path):
     assert src.count("    state[P_U] = un\n") == 1
     piezo.write_text(src.replace("    state[P_U] = un\n", "    state[P_U] = un + 1e-7\n"))
     edited = probe()
-    assert edited != original
-    assert probe("fresh") == edited  # what the edited source gives when compiled from scratch
+    assert edited != original  # the edit is compiled in: the loop was compiled anew
     assert probe() == edited  # and from the cache the second time

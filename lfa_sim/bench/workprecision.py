@@ -58,7 +58,7 @@ def scenes(quick: bool):
     stands (the arctan law at its stiffest, speeds near ``v_c``).  The
     others start from steady sliding, perturbed by 1%.
     """
-    dur = 2.0 if quick else 20.0
+    dur = 0.5 if quick else 20.0
     p = Parameters()
     out = [(f"fig10 {v * 1e6:g} um/s", p, 7.2e-3, v, dur, "steady") for v in (40e-6, 20e-6, 10e-6)]
     out.append(("true stick", Parameters(k_l=7.0), 150e-3, 1e-6, dur, "rest"))

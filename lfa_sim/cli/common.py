@@ -124,7 +124,7 @@ COMPILES = {
         ("numerics/hybrid.py", "reduced_hybrid"),
     ),
 }
-COMPILE_TIME = {"tick loop": "5-20 s", "integrators": "10-40 s"}
+COMPILE_TIME = {"tick loop": "10-40 s", "integrators": "10-40 s"}  # 27 s and 26 s on a 2-core VM
 
 
 def is_cached(module: str, function: str) -> bool:

@@ -41,7 +41,14 @@ class ServerProcess:
         self, *extra, scene="fig6", speed="max", host="127.0.0.1", connect_host="127.0.0.1", ports=None,
         preexec_fn=None,
     ):  # fmt: skip
-        p1, p2 = ports or free_ports()
+        self._chosen_ports = ports is not None
+        self._spawn = (extra, scene, speed, host, connect_host, preexec_fn)
+        self._log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
+        self._start(ports or free_ports())
+
+    def _start(self, ports):
+        extra, scene, speed, host, connect_host, preexec_fn = self._spawn
+        p1, p2 = ports
         self.ports = (p1, p2)
         h = f"[{host}]" if ":" in host else host
         c = f"[{connect_host}]" if ":" in connect_host else connect_host
@@ -49,7 +56,8 @@ class ServerProcess:
         self.endpoint = f"tcp://{c}:{p1}"
         cmd = [sys.executable, "-m", "lfa_sim.cli", "serve", scene, "--bind", self.bind]
         cmd += ["--data-bind", f"tcp://{h}:{p2}", "--speed", speed, *extra]
-        self._log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
+        self._log.seek(0)
+        self._log.truncate()
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=self._log, text=True, preexec_fn=preexec_fn
         )
@@ -60,9 +68,18 @@ class ServerProcess:
             return fh.read()
 
     def wait_ready(self, **kw):
-        deadline = time.monotonic() + 120
+        # a guard against a hang, not a time limit: a cold start compiles the tick loop, and the
+        # tests run two at a time
+        deadline = time.monotonic() + 900
+        races = 0
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
+                # free ports are chosen, then bound by the server: another test's process may
+                # have taken one in between; the server is started again on others
+                if not self._chosen_ports and "Address already in use" in self.log() and races < 5:
+                    races += 1
+                    self._start(free_ports())
+                    continue
                 raise RuntimeError("server exited: " + self.log())
             try:
                 with LFA(self.endpoint, timeout=1.0, retries=0, **kw) as lfa:

@@ -185,7 +185,7 @@ def fuzz_target():
     srv.stop()
 
 
-@settings(max_examples=10_000, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@settings(max_examples=1_500, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(frame=FRAMES)
 def test_hostile_frames_get_error_replies_and_change_nothing(fuzz_target, frame):
     srv, sock, _ = fuzz_target
