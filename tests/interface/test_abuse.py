@@ -160,20 +160,24 @@ def test_fetches_never_read_and_many_frames_keep_memory_bounded(server_factory):
 
 
 def test_a_fetch_refused_while_its_data_wait_unread_says_so(server_factory):
+    from lfa_sim.budgets import PEER_BURST, PEER_RATE
+
     srv = server_factory(speed="20").wait_ready()
     time.sleep(2.0)
     s = dealer(srv.endpoint)
     s.setsockopt(zmq.RCVHWM, 1)
     s.setsockopt(zmq.RCVBUF, 4096)
     with LFA(srv.endpoint, timeout=10) as lfa:
-        for i in range(6):
+        for i in range(5):
             seq = lfa.status()["seq"]  # blocks the ring still holds (it turns over in 3 s at 20x)
             s.send(
                 P.encode_request(
                     P.Request(id=i, op="fetch", args={"from_seq": seq - 150, "to_seq": seq - 51})
                 )
             )
-            time.sleep(0.5)  # its share of handling time refills meanwhile: what stops it is the data unread
+            # its share of handling time refills meanwhile, from any debt however loaded the
+            # machine (a debt is at most a second's rate): what stops it is the data unread
+            time.sleep((PEER_RATE + PEER_BURST) / PEER_RATE + 0.1)
     replies = []
     while s.poll(2000):
         replies.append(P.decode_reply(s.recv()))
