@@ -162,13 +162,14 @@ def test_fetches_never_read_and_many_frames_keep_memory_bounded(server_factory):
 def test_a_fetch_refused_while_its_data_wait_unread_says_so(server_factory):
     from lfa_sim.budgets import PEER_BURST, PEER_RATE
 
+    SENT = 8  # 7.4 MB each: the client reads none of them until the end, and holds about two
     srv = server_factory(speed="20").wait_ready()
     time.sleep(2.0)
     s = dealer(srv.endpoint)
     s.setsockopt(zmq.RCVHWM, 1)
     s.setsockopt(zmq.RCVBUF, 4096)
     with LFA(srv.endpoint, timeout=10) as lfa:
-        for i in range(5):
+        for i in range(SENT):
             seq = lfa.status()["seq"]  # blocks the ring still holds (it turns over in 3 s at 20x)
             s.send(
                 P.encode_request(
@@ -178,9 +179,11 @@ def test_a_fetch_refused_while_its_data_wait_unread_says_so(server_factory):
             # its share of handling time refills meanwhile, from any debt however loaded the
             # machine (a debt is at most a second's rate): what stops it is the data unread
             time.sleep((PEER_RATE + PEER_BURST) / PEER_RATE + 0.1)
+    # every reply read now (7.4 MB each through a 4 KiB buffer: seconds on a loaded machine)
     replies = []
-    while s.poll(2000):
+    while len(replies) < SENT and s.poll(60_000):  # a guard against a hang, not a time limit
         replies.append(P.decode_reply(s.recv()))
+    assert len(replies) == SENT
     s.close(linger=0)
     refused = [r for r in replies if not r["ok"]]
     assert refused and all(r["error"]["class"] == "IsBusy" for r in refused)
