@@ -1,4 +1,5 @@
-"""The rooms of DESIGN.md: what each folder may import."""
+"""The rooms of the package and what each may import: the model (physics, numerics) below the
+instrument and its engine, and none of them reaching the wire, the files or the plots."""
 
 import ast
 import pathlib

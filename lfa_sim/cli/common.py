@@ -109,6 +109,14 @@ def add_model_set(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None
         add_json(p)
 
 
+def scene_help(default: str | None = "table1") -> str:
+    """The built-in scenes (from the registry, so that a new one is listed), or a TOML file."""
+    from ..scenes import BUILTIN
+
+    names = [f"{n} (default)" if n == default else n for n in BUILTIN]
+    return ", ".join(names) + ", or a .toml file"
+
+
 def add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .common import add_json, emit, positive
+from .common import add_json, emit, positive, scene_help
 
 #: what ``ctl watch`` shows, with the unit and the scale it is printed in
 WATCHED = (
@@ -151,7 +151,7 @@ def register(sub) -> None:
         "on a PUB socket (--data-bind, default the next port), paced to the wall clock unless --speed "
         "says otherwise. Loopback only, unless CurveZMQ keys are given.",
     )
-    sv.add_argument("scene", nargs="?", default="table1", help="table1 (default), fig6, or a .toml file")
+    sv.add_argument("scene", nargs="?", default="table1", help=scene_help())
     sv.add_argument("--bind", default="tcp://127.0.0.1:5555", help="command endpoint")
     sv.add_argument("--data-bind", default=None, help="data endpoint (default: the command port + 1)")
     sv.add_argument("--speed", default="realtime", help="realtime (default), a factor such as 10, or max")

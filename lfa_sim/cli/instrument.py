@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..writers import RunWriter
-from .common import add_json, announce_compile, emit, positive, progress_bar
+from .common import add_json, announce_compile, emit, positive, progress_bar, scene_help
 
 #: the longest run (s of instrument time): its judged channels are held in memory (16 B a sample)
 MAX_RUN = 3600.0
@@ -154,7 +154,7 @@ def register(sub) -> None:
         "the feedback loop, dwells for t0, then the stage drives. Prints the regime found in the measured "
         "data, the normal-force excursion over the second half and the speed against real time.",
     )
-    r.add_argument("scene", nargs="?", default="table1", help="table1 (default), fig6, or a .toml file")
+    r.add_argument("scene", nargs="?", default="table1", help=scene_help())
     r.add_argument("--duration", default="10", metavar="S", help="instrument time in s (default 10)")
     r.add_argument("--out", help="write the data: .h5 (the recording layout), .csv, or .png")
     r.add_argument(

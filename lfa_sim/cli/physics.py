@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from .. import schema
-from ..errors import ParameterError
+from ..errors import ParameterError, SolverError
 from ..writers import write_map_csv
 from .common import (
     add_json,
@@ -92,11 +92,12 @@ def _instrument_steady(args) -> int:
     lin = linear.scan(sc, [fn])[0]
     lam = lin.dominant()
     ch = lin.channels
+    rho_a, no_derivation = None, None
     try:
         M = linear.analytic_ideal(lin) if sc.nominal.loop.ideal else linear.analytic(lin)
         rho_a = float(np.max(np.abs(np.linalg.eigvals(M))))
-    except Exception:  # noqa: BLE001 - a component the derivation does not take (creep, hysteresis)
-        rho_a = None
+    except SolverError as exc:  # a component the derivation does not take (creep, hysteresis): said
+        no_derivation = str(exc)
     payload = {
         "model": "instrument",
         "scene": sc.name,
@@ -110,6 +111,7 @@ def _instrument_steady(args) -> int:
         "eigenvalue_units": "1/s",
         "spectral_radius": lin.spectral_radius,
         "spectral_radius_analytic": rho_a,
+        "spectral_radius_analytic_absent_because": no_derivation,
         "stable": bool(lin.stable),
         "growth_rate_1_s": lam.real,
         "frequency_Hz": abs(lam.imag) / (2 * np.pi),
@@ -120,7 +122,7 @@ def _instrument_steady(args) -> int:
         f"  friction force      {ch['lateral_force']:.4g} N (measured)",
         f"  penetration depth   {ch['true_depth']:.4g} m",
         f"  spectral radius of the one-period map  {lin.spectral_radius:.8f}"
-        + ("" if rho_a is None else f" (derived: {rho_a:.8f})"),
+        + (f" (derived: {rho_a:.8f})" if rho_a is not None else f" (not derived: {no_derivation})"),
         f"  its slowest mode: growth {lam.real:.4g} 1/s at {abs(lam.imag) / (2 * np.pi):.4g} Hz",
         f"  steady sliding is   {'STABLE' if lin.stable else 'UNSTABLE (stick-slip expected)'}",
     ]

@@ -9,7 +9,16 @@ import time
 from .. import schema
 from ..errors import ParameterError
 from ..writers import write_trace
-from .common import add_model_set, announce_compile, emit, is_cached, model_params, operating_help, positive
+from .common import (
+    add_model_set,
+    announce_compile,
+    emit,
+    is_cached,
+    model_params,
+    operating_help,
+    positive,
+    scene_help,
+)
 
 
 def _operating_point(args):
@@ -206,7 +215,7 @@ def register(sub) -> None:
             x.add_argument(
                 "--scene",
                 default=None,
-                help="explain an instrument scene instead (table1, fig6 or a .toml file)",
+                help="explain an instrument scene instead (" + scene_help(None) + ")",
             )
         if name == "simulate":
             x.add_argument(

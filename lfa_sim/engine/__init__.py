@@ -3,7 +3,10 @@
 * :mod:`.layout`: the named slots of the packed arrays, the channels, the flag bits;
 * :mod:`.ticks`: the compiled tick loop (every component, every sample period);
 * :mod:`.plan`: which contact model the instrument runs (``lfa-sim explain --scene``);
-* :mod:`.facade`: :class:`Engine`, the only code that touches the arrays.
+* :mod:`.facade`: :class:`Engine`, the only code that touches the arrays;
+* :mod:`.contact_point`: the depth's zero found at every approach from the measured signals;
+* :mod:`.linear`: the tick loop's one-period map linearised about steady sliding (the
+  instrument's own stability, ``lfa-sim loop``).
 
 With an ideal loop the contact runs the reduced tier (F_n held exactly) and
 the piezo follows it without dynamics: that is the paper's Eq. (26).  Out of
