@@ -303,3 +303,26 @@ def test_the_tick_loop_inlines_every_instrument_kernel_it_calls():
     assert not_inlined == []
     # and what they call in turn
     assert T.piezo_step.py_func.__globals__["piezo_output"].targetoptions.get("inline") == "always"
+
+
+@pytest.mark.parametrize("name", ["gain", "integral_time"])
+def test_the_loops_setter_takes_what_the_scene_takes_and_no_more(name):
+    """The engine's set_gains checks with the loop's quantities (the scene's [loop] ranges): a
+    value just past either end is refused, naming the field and the range; the ends are taken."""
+    from lfa_sim.errors import ParameterError
+    from lfa_sim.quantity import quantities
+
+    q = quantities(FeedbackLoop)[name]
+    eng = scenes.load("fig6").engine()
+    other = {"gain": eng.loop_gain, "integral_time": eng.loop_integral_time}
+
+    def set_(value):
+        eng.set_gains(**{**other, name: value})
+
+    for inside in (q.low, q.high):
+        set_(inside)
+        assert (eng.loop_gain if name == "gain" else eng.loop_integral_time) == inside
+    for outside in (q.low * 0.999, q.high * 1.001, float("nan")):
+        with pytest.raises(ParameterError) as err:
+            set_(outside)
+        assert name in str(err.value) and q.expected() in str(err.value)

@@ -395,10 +395,17 @@ class Engine:
         self._s.stg[S_SPEED] = 0.0
 
     def set_gains(self, gain: float, integral_time: float):
-        if not (math.isfinite(gain) and gain > 0):
-            raise ParameterError("gain", gain, "a finite number > 0 m/N")
-        if not (math.isfinite(integral_time) and integral_time > 0):
-            raise ParameterError("integral_time", integral_time, "a finite number > 0 s")
+        """The loop's P-gain (m/N) and integral time (s), checked with the loop's own quantities
+        (the ranges the scene's ``[loop]`` and the device's parameters take), bumpless."""
+        from ..instrument.controller import FeedbackLoop
+        from ..quantity import OutOfSchema, quantities
+
+        q = quantities(FeedbackLoop)
+        for name, value in (("gain", gain), ("integral_time", integral_time)):
+            try:
+                q[name].check(value)
+            except OutOfSchema as exc:
+                raise ParameterError(name, value, exc.expected) from None
         cp, s = self._c.cp, self._s
         out = s.ctl[C_OUTPUT]  # keep the output where it is (bumpless)
         cp[LOOP_GAIN] = gain
