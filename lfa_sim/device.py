@@ -32,7 +32,7 @@ from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from lfa_protocol import MAX_FETCH, VERSION, VERSIONS, LFAError, Request
+from lfa_protocol import MAX_FETCH, VERSION, VERSIONS, LFAError, Request, speaks_1_1
 
 from . import __version__, scenes, schema
 from .engine import (
@@ -291,7 +291,7 @@ class Device:
             for c in PUBLISHED
         }
         out["flags"] = {str(bit): text for bit, text in FLAG_NAMES.items()}
-        if v == "lfa-zmq/1.0":
+        if not speaks_1_1(v):
             out["commands"] = {c: list(cmd.states) for c, cmd in COMMANDS.items()}
         else:
             out["commands"] = {

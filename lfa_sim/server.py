@@ -390,7 +390,7 @@ class Server:
 
     def _stamps(self, v: str) -> dict:
         """1.1 replies carry the instrument time and the wall time."""
-        if v == "lfa-zmq/1.0":
+        if not P.speaks_1_1(v):
             return {}
         return {"t": self.device.engine.time, "wall": time.time()}
 
@@ -539,7 +539,7 @@ class Server:
             p.token = value["token"]
         if req.op == "identify":
             value = dict(value, data_endpoint=self.data_bind)
-            if req.v == "lfa-zmq/1.0":
+            if not P.speaks_1_1(req.v):
                 value = {k: v for k, v in value.items() if k != "versions"}
                 value["protocol"] = req.v
         return value

@@ -450,7 +450,7 @@ class LFA:
             sub.close(linger=0)
 
     def _need_1_1(self, what: str):
-        if self.protocol == "lfa-zmq/1.0":
+        if not P.speaks_1_1(self.protocol):
             raise LFAError(
                 "NoSuchCommand", f"{what} is new in lfa-zmq/1.1; this driver speaks 1.0", "protocol"
             )

@@ -22,11 +22,22 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
-VERSION = "lfa-zmq/1.1"
+V1_0 = "lfa-zmq/1.0"
+V1_1 = "lfa-zmq/1.1"
+VERSION = V1_1
 #: the versions this codec reads; a reply is in the version of its request
-VERSIONS = ("lfa-zmq/1.0", "lfa-zmq/1.1")
+VERSIONS = (V1_0, V1_1)
 #: data blocks are as in 1.0 and say so, so that 1.0 clients read them
-BLOCK_VERSION = "lfa-zmq/1.0"
+BLOCK_VERSION = V1_0
+
+
+def speaks_1_1(v: str) -> bool:
+    """Whether a request (or a server) of version ``v`` has what 1.1 added (SPEC.md): time stamps
+    on replies, events, ``wait_until``, ``acquire(start=)``, recording commands, command
+    arguments and help in ``describe``, and ``versions`` in ``identify``."""
+    return v != V1_0
+
+
 MAX_MESSAGE = 1 << 14  # bytes, a request frame: refused before it is unpacked
 MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
 MAX_FETCH = 48 << 20  # bytes of blocks one fetch returns at most (a client asks for fewer blocks)
@@ -232,7 +243,7 @@ def _request(msg) -> Request:
         raise ProtocolError(f"protocol version {str(v)[:40]!r}: this end speaks {', '.join(VERSIONS)}", "v")
     _check_id(msg.get("id"))
     op = msg.get("op")
-    if op not in OPS or (v == "lfa-zmq/1.0" and op in OPS_1_1):
+    if op not in OPS or (not speaks_1_1(v) and op in OPS_1_1):
         raise LFAError("NoSuchCommand", f"unknown operation {op!r}: one of {', '.join(OPS)}", "op")
     name = msg.get("name")
     if name is not None and (not isinstance(name, str) or not 0 < len(name) <= 128):
@@ -369,6 +380,9 @@ def decode_event(frame: bytes) -> dict:
 
 
 __all__ = [
+    "V1_0",
+    "V1_1",
+    "speaks_1_1",
     "VERSION",
     "VERSIONS",
     "BLOCK_VERSION",
