@@ -78,14 +78,10 @@ def test_ctl_status_watch_stop_retract_clear_fault_tare(server_factory):
             lfa.start()
         # released while sliding: the stage stopped by itself
         assert lfa.read("state") == "in_contact"
-        with lfa.control():
+        with lfa.control():  # its heartbeat keeps the lease however long the command takes to start
             lfa.start()
-            lfa._token, token = None, lfa._token  # a controller that vanishes holding the lease
-        assert cli("ctl", "stop", *ep).returncode == 1  # someone holds the lease: refused, one line
-        lfa._token = token
-        lfa.request("lease", value="release")
-        lfa._token = None
-        lfa.wait_for("in_contact", 10)
+            assert cli("ctl", "stop", *ep).returncode == 1  # someone holds the lease: refused, one line
+        lfa.wait_for("in_contact", 10)  # and released while sliding again: stopped by itself
     assert cli("ctl", "retract", *ep).returncode == 0
     with LFA(srv.endpoint) as lfa, lfa.control():
         lfa.request("do", name="sim.inject_fault", args={"text": "test"})
