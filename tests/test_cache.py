@@ -93,4 +93,5 @@ def test_an_edited_component_is_compiled_anew_into_the_tick_loop(tmp_path):
     piezo.write_text(src.replace("    state[P_U] = un\n", "    state[P_U] = un + 1e-7\n"))
     edited = probe()
     assert edited != original  # the edit is compiled in: the loop was compiled anew
+    assert probe("fresh") == edited  # what the edited source gives when compiled from scratch
     assert probe() == edited  # and from the cache the second time
