@@ -19,6 +19,7 @@ Nothing is ever clipped: a value out of range is an error.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, fields, replace
 
 from .errors import ParameterError
@@ -261,7 +262,33 @@ def domain_warnings(p: Parameters, depth: float, *, what: str = "penetration dep
     return out
 
 
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    return repr(v)
+
+
+def scene_toml(scene: dict) -> str:
+    """A scene (:meth:`~lfa_sim.scenes.Scene.as_dict`) as a scene file listing every value, each
+    with its unit and its help: the listing generated from this schema, which a new value or a
+    new component joins with nothing written by hand."""
+    lines = [f"# lfa-sim scene {scene.get('name', '')!r}: every value, in SI units"]
+    for s in SECTIONS:
+        table = scene
+        for part in s.name.split("."):
+            table = table[part]
+        lines += ["", f"[{s.name}]" + (f"  # {s.help}" if s.help else "")]
+        for key in s.quantities():
+            q = VALUES[f"{s.name}.{key}"].quantity
+            unit = f" ({q.units})" if q.units and q.units != "1" else ""
+            lines.append(f"{key} = {_toml_value(table[key])}  # {q.help}{unit}")
+    return "\n".join(lines) + "\n"
+
+
 __all__ = [
+    "scene_toml",
     "SECTIONS",
     "SECTION",
     "VALUES",

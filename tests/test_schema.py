@@ -31,7 +31,7 @@ def test_every_number_has_finite_limits_at_both_ends(path):
     assert q.units, f"{path} has no unit"
 
 
-def test_table1_lists_every_value_with_its_default_and_unit():
+def test_table1_gives_defaults_and_covers_the_papers_table():
     text = (ROOT / "lfa_sim/scenes/table1.toml").read_text()
     data = tomllib.loads(text)
     listed = {}
@@ -42,7 +42,9 @@ def test_table1_lists_every_value_with_its_default_and_unit():
                     listed[f"{section}.{key}.{k}"] = v
             else:
                 listed[f"{section}.{key}"] = value
-    assert set(listed) == set(schema.VALUES)
+    assert set(listed) <= set(schema.VALUES)
+    # the paper's Table I and the operating point whole
+    assert {p for p in schema.VALUES if p.split(".")[0] in ("contact", "operating")} <= set(listed)
     for path, value in listed.items():
         assert value == schema.VALUES[path].default, path
     # the unit is written beside each value whose section does not repeat another
@@ -50,6 +52,35 @@ def test_table1_lists_every_value_with_its_default_and_unit():
         m = re.match(r"(\w+)\s*=\s*[^#]+#(.*)$", line)
         if m and m.group(1) in ("k_l", "sensitivity", "gain", "range", "acceleration", "surface_at"):
             assert "(" in m.group(2), line
+
+
+def test_the_generated_listing_has_every_value_and_loads_back(tmp_path):
+    """``lfa-sim scene`` (schema.scene_toml): every value of the schema with its unit, a scene
+    file that loads back to the scene it came from (a new component is listed with nothing
+    written by hand)."""
+    from lfa_sim import scenes
+
+    sc = scenes.with_overrides(scenes.load("fig6"), ["loop.gain=1e-4", "heads.normal.white_noise=3e-9"])
+    text = schema.scene_toml(sc.as_dict())
+    data = tomllib.loads(text)
+    listed = set()
+    for section, table in data.items():
+        for key, value in table.items():
+            if isinstance(value, dict):
+                listed |= {f"{section}.{key}.{k}" for k in value}
+            else:
+                listed.add(f"{section}.{key}")
+    assert listed == set(schema.VALUES)
+    for line in text.splitlines():
+        m = re.match(r"(\w+)\s*=\s*[^#]+#(.*)$", line)
+        if m and m.group(1) in ("k_l", "sensitivity", "gain", "range", "acceleration", "surface_at"):
+            assert "(" in m.group(2), line
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    back = scenes.load(str(path)).as_dict()
+    mine = sc.as_dict()
+    back.pop("name"), mine.pop("name")
+    assert back == mine
 
 
 def limits():

@@ -1,4 +1,4 @@
-"""The instrument command: ``run``."""
+"""The instrument commands: ``run``, and ``scene`` (every value of a scene, as a scene file)."""
 
 from __future__ import annotations
 
@@ -143,9 +143,33 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_scene(args) -> int:
+    from .. import scenes, schema
+
+    sc = scenes.load(args.scene)
+    if args.set:
+        sc = scenes.with_overrides(sc, args.set)
+    emit(args, sc.as_dict(), schema.scene_toml(sc.as_dict()).rstrip("\n"))
+    return 0
+
+
 def register(sub) -> None:
-    """The instrument command's parser."""
+    """The instrument commands' parsers."""
     from .. import schema
+
+    s = sub.add_parser(
+        "scene",
+        help="every value of a scene, with its unit and its help, as a scene file",
+        description="Print a scene (a built-in name or a TOML file, with any --set applied) as a scene file "
+        "that lists every value the schema knows, each with its unit and what it means: the starting point "
+        "for a scene of your own (lfa-sim scene table1 > mine.toml), or what a scene file resolves to.",
+    )
+    s.add_argument("scene", nargs="?", default="table1", help=scene_help())
+    s.add_argument(
+        "--set", action="append", metavar="SECTION.KEY=VALUE", help="change one scene value (repeatable)"
+    )
+    add_json(s)
+    s.set_defaults(func=cmd_scene)
 
     r = sub.add_parser(
         "run",

@@ -20,11 +20,12 @@ the code that runs them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from ..errors import SolverError
+from ..instrument.assembly import Instrument
 from ..instrument.daq import DQ_BITS
 from .layout import (
     E_CMD,
@@ -42,17 +43,61 @@ from .layout import (
 )
 from .ticks import State, advance, quiet_noise
 
-#: the state carried from one sample to the next (the stage's absolute position is not: nothing
-#: in sliding depends on it)
-CARRIED = (
-    ("y", slice(0, 3)),
-    ("pz", slice(0, 2)),
-    ("ctl", slice(0, 2)),
-    ("filt", slice(None)),
-    ("es", [E_FNMEAS, E_CMD, E_EXT, E_DL, E_DN]),
-)
-#: with an ideal loop the piezo and the controller do not move: what is left
-CARRIED_IDEAL = (("y", slice(0, 3)), ("filt", slice(None)), ("es", [E_FNMEAS, E_DL, E_DN]))
+
+@dataclass(frozen=True)
+class Part:
+    """One array's share of the carried state: the tick loop's ``State`` field ``name``, its
+    ``slots`` and the smallest scale of each (SI); ``component``, the ``Instrument`` field that
+    declared it (None: the engine's own)."""
+
+    name: str
+    slots: tuple[int, ...]
+    scales: tuple[float, ...]
+    component: str | None = None
+    controller_input: int | None = None
+
+
+#: the engine's own carried state: the contact's (the tip's deflection and speed, and the depth
+#: or a rate-and-state variable) and the engine's slots: the measured force, the command, the
+#: extension and the two calibrated deflections
+CONTACT = Part("y", (0, 1, 2), (1e-6, 1e-6, 1e-8))
+ENGINE = {E_FNMEAS: 1e-6, E_CMD: 1e-8, E_EXT: 1e-8, E_DL: 1e-8, E_DN: 1e-8}
+
+
+def carried(instrument: Instrument, *, ideal: bool = False, plant: bool = False) -> tuple[Part, ...]:
+    """The state the one-period map carries from one sample to the next, from the components'
+    declarations (``period_map``, :class:`~lfa_sim.instrument.component.Carried`) in the order
+    of ``instrument``'s fields: the contact's, each component's, the engine's. ``ideal``: the
+    loop holds F_n exactly (what it freezes is left out, and the command and the extension with
+    it); ``plant``: the normal-force loop's plant, the controller's state left out and the
+    command an input. The stage's absolute position is not carried: nothing in sliding depends
+    on it."""
+    parts = [CONTACT]
+    for f in fields(instrument):
+        decl = getattr(type(getattr(instrument, f.name)), "period_map", None)
+        if decl is None or (ideal and decl.frozen_when_ideal) or (plant and decl.controller):
+            continue
+        parts.append(
+            Part(decl.state or f.name, tuple(decl.indices()), decl.scales, f.name, decl.controller_input)
+        )
+    drop = {E_CMD, E_EXT} if ideal else {E_CMD} if plant else set()
+    es = [i for i in ENGINE if i not in drop]
+    parts.append(Part("es", tuple(es), tuple(ENGINE[i] for i in es)))
+    return tuple(parts)
+
+
+def scales(parts) -> np.ndarray:
+    """The smallest scale of each carried slot, in the carried vector's order."""
+    return np.array([s for p in parts for s in p.scales])
+
+
+def controller_input(parts) -> tuple[str, int]:
+    """Where the controller reads the measured normal force: a component's declared slot on the
+    loop's path, else the calibrated channel's."""
+    found = [(p.name, p.controller_input) for p in parts if p.controller_input is not None]
+    if len(found) > 1:
+        raise SolverError(f"two components declare the controller's input: {found}")
+    return found[0] if found else ("es", E_FNMEAS)
 
 
 @dataclass
@@ -65,6 +110,7 @@ class Linearisation:
     residual: float  # |F(s) - s| / |s| at the fixed point
     channels: dict | None = None  # what the instrument measures there (channel -> value)
     engine: object = None  # the engine it was found on (sliding, at that load)
+    parts: tuple = ()  # the carried state's layout (:func:`carried`)
 
     @property
     def stable(self) -> bool:
@@ -96,21 +142,18 @@ class PeriodMap:
         st[ST_RTOL] = rtol
         self.c = c._replace(dq=dq, st=st, k=c.k.copy())
         self.base = State(*(a.copy() for a in eng._s))  # noqa: SLF001
-        self.carried = CARRIED_IDEAL if self.base.md[MD_IDEAL] == 1 else CARRIED
+        self.carried = carried(eng.true, ideal=self.base.md[MD_IDEAL] == 1)
         self.quiet = quiet_noise()  # the map is deterministic: no noise
         self.out = np.empty((1, N_CH))
 
     def get(self, s: State) -> np.ndarray:
-        return np.concatenate(
-            [np.atleast_1d(getattr(s, name)[idx]).astype(float) for name, idx in self.carried]
-        )
+        return np.concatenate([getattr(s, p.name)[list(p.slots)].astype(float) for p in self.carried])
 
     def _set(self, s: State, x: np.ndarray):
         i = 0
-        for name, idx in self.carried:
-            arr = getattr(s, name)
-            n = np.atleast_1d(arr[idx]).size
-            arr[idx] = x[i : i + n]
+        for p in self.carried:
+            n = len(p.slots)
+            getattr(s, p.name)[list(p.slots)] = x[i : i + n]
             i += n
 
     def __call__(self, x: np.ndarray, command: float | None = None) -> np.ndarray:
@@ -147,13 +190,17 @@ class PeriodMap:
 
     def index(self, name: str, slot: int) -> int:
         """Where ``name``'s slot ``slot`` sits in the carried vector."""
-        i = 0
-        for n, idx in self.carried:
-            slots = list(range(len(getattr(self.base, n))))[idx] if isinstance(idx, slice) else list(idx)
-            if n == name and slot in slots:
-                return i + slots.index(slot)
-            i += len(slots)
-        raise KeyError((name, slot))
+        return index(self.carried, name, slot)
+
+
+def index(parts, name: str, slot: int) -> int:
+    """Where the ``State`` field ``name``'s slot ``slot`` sits in the carried vector."""
+    i = 0
+    for p in parts:
+        if p.name == name and slot in p.slots:
+            return i + p.slots.index(slot)
+        i += len(p.slots)
+    raise KeyError((name, slot))
 
 
 def linearise(eng, x0: np.ndarray | None = None, newton: int = 20) -> Linearisation:
@@ -167,7 +214,7 @@ def linearise(eng, x0: np.ndarray | None = None, newton: int = 20) -> Linearisat
         raise SolverError("linearise needs an engine that slides (run it past the landing and the dwell)")
     pm = PeriodMap(eng)
     x = pm.get(pm.base) if x0 is None else np.array(x0, dtype=float)
-    scale = np.maximum(np.abs(x), floors(pm.carried))
+    scale = np.maximum(np.abs(x), scales(pm.carried))
     J = pm.jacobian(x, scale)
     res = np.inf
     for it in range(newton):  # Newton's chord method, the Jacobian renewed when it converges slowly
@@ -187,6 +234,7 @@ def linearise(eng, x0: np.ndarray | None = None, newton: int = 20) -> Linearisat
     lin = Linearisation(x, J, mu, float(np.max(np.abs(mu))), 1.0 / eng.sample_rate, res)
     lin.channels = pm.outputs(x)
     lin.engine = eng
+    lin.parts = pm.carried
     return lin
 
 
@@ -246,15 +294,6 @@ def boundary(scene, low: float = 0.2e-3, high: float = 0.15, rtol: float = 1e-3,
         else:
             f_hi = mid
     return math.sqrt(f_lo * f_hi)
-
-
-#: the plant of the normal-force loop: the carried state less the controller's, the command an input
-PLANT = (
-    ("y", slice(0, 3)),
-    ("pz", slice(0, 2)),
-    ("filt", slice(None)),
-    ("es", [E_FNMEAS, E_EXT, E_DL, E_DN]),
-)
 
 
 @dataclass
@@ -359,47 +398,24 @@ def loop(scene, settle_s: float = 40.0) -> tuple[Loop, Linearisation]:
     pm = PeriodMap(eng)
     pm._set(pm.base, lin.state)  # the closed loop's fixed point
     pm.base.md[MD_PHASE] = MANUAL  # the piezo driven by the command, the loop open
-    pm.carried = PLANT  # from here on: the plant's state, the command an input
+    pm.carried = carried(eng.true, plant=True)  # from here on: the plant's state, the command an input
     x0 = pm.get(pm.base)
     u0 = float(pm.base.es[E_CMD])
-    A = pm.jacobian(x0, np.maximum(np.abs(x0), floors(PLANT)), u0)
+    A = pm.jacobian(x0, np.maximum(np.abs(x0), scales(pm.carried)), u0)
     hu = pm.step * max(abs(u0), 1e-9)
     B = ((pm(x0, u0 + hu) - pm(x0, u0 - hu)) / (2 * hu)).reshape(-1, 1)
     C = np.zeros((1, x0.size))
-    C[0, pm.index("es", E_FNMEAS)] = 1.0
+    C[0, pm.index(*controller_input(pm.carried))] = 1.0  # what the next period's controller reads
     cp = eng._c.cp  # noqa: SLF001
     return Loop(A, B, C, float(cp[LOOP_GAIN]), float(cp[LOOP_TI]), 1.0 / eng.sample_rate), lin
-
-
-#: the smallest scale of each carried component (what a difference step is relative to where the
-#: component sits near zero): the tip's deflection and speed, the depth, the piezo, the controller,
-#: the filters (V), the measured force and the deflections
-FLOORS = {
-    "y": (1e-6, 1e-6, 1e-8),
-    "pz": (1e-8, 1e-6),
-    "ctl": (1e-6, 1e-8),
-    "filt": (1e-3,) * 6,
-    "es": {E_FNMEAS: 1e-6, E_CMD: 1e-8, E_EXT: 1e-8, E_DL: 1e-8, E_DN: 1e-8},
-}
-
-
-def floors(layout) -> np.ndarray:
-    out = []
-    for name, idx in layout:
-        f = FLOORS[name]
-        if name == "es":
-            out += [f[i] for i in idx]
-        else:
-            n = len(range(*idx.indices(len(f)))) if isinstance(idx, slice) else len(idx)
-            out += list(f[:n])
-    return np.array(out)
 
 
 __all__ = [
     "linearise",
     "Linearisation",
     "PeriodMap",
-    "CARRIED",
+    "carried",
+    "Part",
     "scan",
     "boundary",
     "loop",
@@ -411,7 +427,7 @@ __all__ = [
 
 def analytic(lin: Linearisation) -> np.ndarray:
     """The one-period map's Jacobian at ``lin``'s fixed point, derived term by term (the order of
-    :data:`CARRIED`), to check the differences against and to take their place where they are not
+    :func:`carried`), to check the differences against and to take their place where they are not
     fine enough.  Within one period the tick loop is: the PI on the last measured force; the
     piezo's exact zero-order-hold step; the sprung contact integrated with the piezo position
     moving linearly from the old extension to the new (here: the variational equations, exactly,
@@ -421,7 +437,7 @@ def analytic(lin: Linearisation) -> np.ndarray:
     noise, the end stops and the slew limit are off or inactive at steady sliding."""
     from scipy.linalg import expm
 
-    from ..instrument.controller import LOOP_GAIN, LOOP_TI
+    from ..instrument.controller import C_INTEGRAL, C_OUTPUT, LOOP_GAIN, LOOP_TI
     from ..instrument.daq import DQ_A1, DQ_A2, DQ_B0, DQ_B1, DQ_B2, DQ_OVERSAMPLING
     from ..instrument.heads import (
         HEAD_OFFSET,
@@ -434,6 +450,8 @@ def analytic(lin: Linearisation) -> np.ndarray:
         scurve_and_slope,
     )
     from ..instrument.piezo import (
+        P_U,
+        P_V,
         PV_CREEP,
         PV_G_U,
         PV_G_V,
@@ -454,11 +472,25 @@ def analytic(lin: Linearisation) -> np.ndarray:
         raise SolverError("analytic() is for the finite loop (an ideal loop's map is Eq. 26's exp(J T))")
     if c.pv[PV_CREEP] > 0 or c.pv[PV_HYST] > 0:
         raise SolverError("analytic() does not take the piezo's creep or hysteresis")
+    parts = lin.parts
+    derived = {"y", "pz", "ctl", "filt", "es"}
+    extra = [p.component or p.name for p in parts if p.name not in derived]
+    if extra:
+        raise SolverError(
+            f"analytic() derives the shipped components' map only; {', '.join(extra)} "
+            "is carried by the numeric map (differences of the tick loop) alone"
+        )
     x = lin.state
     T = 1.0 / eng.sample_rate
     q = int(c.dq[DQ_OVERSAMPLING])
-    x1, x2, z = x[0], x[1], x[2]
-    fn_i, cmd_i, ext_i, dl_i, dn_i = 13, 14, 15, 16, 17
+
+    def at(name, slot):
+        return index(parts, name, slot)
+
+    x1, x2, z = x[at("y", 0)], x[at("y", 1)], x[at("y", 2)]
+    fn_i, cmd_i, ext_i, dl_i, dn_i = (at("es", s) for s in (E_FNMEAS, E_CMD, E_EXT, E_DL, E_DN))
+    integ_i, out_i = at("ctl", C_INTEGRAL), at("ctl", C_OUTPUT)
+    pu_i, pv_i = at("pz", P_U), at("pz", P_V)
     e_star = x[ext_i]
     surface = c.st[ST_SURFACE]
     n = x.size
@@ -466,21 +498,21 @@ def analytic(lin: Linearisation) -> np.ndarray:
     # 1. the PI: e = F_set - F_meas; I' = I + e T/Ti; u = Kp (e + I')
     kp, ti = c.cp[LOOP_GAIN], c.cp[LOOP_TI]
     d_cmd = np.zeros(n)
-    d_cmd[5] = kp
+    d_cmd[integ_i] = kp
     d_cmd[fn_i] = -kp * (1.0 + T / ti)
-    M[5, 5] = 1.0
-    M[5, fn_i] = -T / ti
-    M[6] = d_cmd
+    M[integ_i, integ_i] = 1.0
+    M[integ_i, fn_i] = -T / ti
+    M[out_i] = d_cmd
     M[cmd_i] = d_cmd
     # 2. the piezo
     pv = c.pv
     d_pu = np.zeros(n)
-    d_pu[3], d_pu[4] = pv[PV_PHI_UU], pv[PV_PHI_UV]
+    d_pu[pu_i], d_pu[pv_i] = pv[PV_PHI_UU], pv[PV_PHI_UV]
     d_pu += pv[PV_G_U] * d_cmd
     d_pv = np.zeros(n)
-    d_pv[3], d_pv[4] = pv[PV_PHI_VU], pv[PV_PHI_VV]
+    d_pv[pu_i], d_pv[pv_i] = pv[PV_PHI_VU], pv[PV_PHI_VV]
     d_pv += pv[PV_G_V] * d_cmd
-    M[3], M[4] = d_pu, d_pv
+    M[pu_i], M[pv_i] = d_pu, d_pv
     d_enew = d_pu  # the extension is the linear part's
     M[ext_i] = d_enew
     d_eold = np.zeros(n)
@@ -502,10 +534,10 @@ def analytic(lin: Linearisation) -> np.ndarray:
     for j in range(q):
         phi = expm(A * ((j + 1) * T / q))
         rows = np.zeros((3, n))
-        rows[:, 0:3] = phi[:3, :3]
+        rows[:, [at("y", 0), at("y", 1), at("y", 2)]] = phi[:3, :3]
         rows += np.outer(phi[:3, 3], d_eold) + np.outer(phi[:3, 4], d_udot)
         y_at.append(rows)
-    M[0:3] = y_at[-1]
+    M[[at("y", 0), at("y", 1), at("y", 2)]] = y_at[-1]
     # 4. the heads at the analog points (true constants), the piezo monitor
     hv = c.hv
     off_l, off_n = hv[HV_TRUE_LATERAL + HEAD_OFFSET], hv[HV_TRUE_NORMAL + HEAD_OFFSET]
@@ -528,13 +560,13 @@ def analytic(lin: Linearisation) -> np.ndarray:
     for ch in range(3):
         s0 = np.zeros(n)
         s1 = np.zeros(n)
-        s0[7 + 2 * ch] = 1.0
-        s1[8 + 2 * ch] = 1.0
+        s0[at("filt", 2 * ch)] = 1.0
+        s1[at("filt", 2 * ch + 1)] = 1.0
         y = None
         for xin in inputs[ch]:
             y = b0 * xin + s0
             s0, s1 = b1 * xin - a1 * y + s1, b2 * xin - a2 * y
-        M[7 + 2 * ch], M[8 + 2 * ch] = s0, s1
+        M[at("filt", 2 * ch)], M[at("filt", 2 * ch + 1)] = s0, s1
         outs[ch] = y
     # 6. the nominal S-curves inverted, and the nominal stiffness matrix
     _, nsl = scurve_and_slope(x[dl_i] + hv[HV_NOMINAL_LATERAL + HEAD_OFFSET], hv[HV_NOMINAL_LATERAL + HEAD_S],

@@ -17,11 +17,13 @@ at the setpoint: that is the paper's reduced system, Eq. (26).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..quantity import quantity
 from ._jit import kernel_inline
+from .component import Carried
 
 # state slots
 C_INTEGRAL = 0  # integrator state (N)
@@ -39,6 +41,10 @@ N_LOOP = 5
 
 @dataclass(frozen=True)
 class FeedbackLoop:
+    #: the integrator (N) and the last output (m)
+    period_map: ClassVar[Carried] = Carried(
+        scales=(1e-6, 1e-8), state="ctl", frozen_when_ideal=True, controller=True
+    )
     gain: float = quantity(5e-5, "m/N", 1e-9, 1e-2, "P-gain: piezo extension per N of force error")
     integral_time: float = quantity(2e-3, "s", 1e-5, 10.0, "integral time T_i")
     output_low: float = quantity(0.0, "m", 0.0, 1e-3, "lowest piezo extension the loop commands")

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..quantity import quantity
 from ._jit import kernel, kernel_inline
+from .component import Carried
 
 # slots of the packed settings (Acquisition.pack)
 DQ_B0 = 0  # the anti-alias biquad: y = b0 x + s0; s0 = b1 x - a1 y + s1; s1 = b2 x - a2 y
@@ -39,6 +41,8 @@ N_FILTER_STATE = 6
 
 @dataclass(frozen=True)
 class Acquisition:
+    #: the anti-alias filters' states (V), two per channel
+    period_map: ClassVar[Carried] = Carried(scales=(1e-3,) * N_FILTER_STATE, state="filt")
     # at most 100 kHz: the device's ring keeps 60 s of blocks for fetch, and a block at 1 MHz
     # is 7 MB (a real LFA samples at 10 kHz)
     sample_rate: float = quantity(10e3, "Hz", 100.0, 1e5, "acquisition rate")

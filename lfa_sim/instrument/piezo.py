@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ..quantity import quantity
 from ._jit import kernel, kernel_inline
+from .component import Carried
 
 # state slots
 P_U = 0  # extension of the linear part (m)
@@ -45,6 +47,11 @@ N_PV = 13
 
 @dataclass(frozen=True)
 class Piezo:
+    #: the linear part's extension (m) and rate (m/s) move within a period; the creep and the play
+    #: are left out of the map (its analysis takes neither)
+    period_map: ClassVar[Carried] = Carried(
+        scales=(1e-8, 1e-6), slots=(P_U, P_V), state="pz", frozen_when_ideal=True
+    )
     range: float = quantity(100e-6, "m", 1e-6, 1e-3, "travel of the piezo")
     resonance: float = quantity(2e3, "Hz", 10.0, 1e6, "resonance of the piezo and its load")
     damping: float = quantity(0.4, "1", 0.01, 10.0, "damping ratio zeta of the resonance")

@@ -22,6 +22,8 @@ from ..quantity import quantity
 RATE_STATE_LAWS = ("aging", "slip")
 #: the laws a contact may choose: the film's (lfa_sim.physics.material), then rate-and-state
 LAW_CHOICES = ("bingham", "arctan") + RATE_STATE_LAWS
+#: the film's laws (the rest are rate-and-state)
+FILM_LAWS = tuple(c for c in LAW_CHOICES if c not in RATE_STATE_LAWS)
 
 # Slots of the kernel parameter vector.
 I_C = 0  # ratio tau_eff / sigma_x (1)
@@ -111,7 +113,8 @@ class Parameters:
     law: str = quantity(
         "bingham",
         "",
-        help="the contact's law: the film's (bingham, arctan) or rate-and-state (aging, slip)",
+        help=f"the contact's law: the film's ({', '.join(FILM_LAWS)}) "
+        f"or rate-and-state ({', '.join(RATE_STATE_LAWS)})",
         choices=LAW_CHOICES,
     )
     mu0: float = quantity(0.6, "1", 0.0, 5.0, "rate-and-state: friction coefficient at v_ref")

@@ -5,8 +5,8 @@ A scene file has one table per section of the schema (:mod:`lfa_sim.schema`):
 ``[springs]``, ``[heads.lateral]``, ``[heads.normal]``, ``[daq]``,
 ``[piezo]``, ``[loop]``, ``[stage]``, ``[approach]``, ``[calibration]``
 (``seed`` and the tolerances of the true constants) and ``[integration]``.
-Every value is in SI units; everything left out takes its default (listed
-with its unit in ``table1.toml``).  Unknown sections or keys, and values out
+Every value is in SI units; everything left out takes its default (``lfa-sim
+scene`` lists them all with their units).  Unknown sections or keys, and values out
 of range, are errors that name the key, the value and what was expected.
 
 Built-in scenes: ``table1`` (the default), ``fig6`` (7.2 mN, 28 um/s,

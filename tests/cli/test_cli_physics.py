@@ -150,3 +150,17 @@ def test_quick_bench_reports_speedups_at_the_three_errors():
         assert out["speedup_at_error"][k] == (min(v["speedup"] for v in rows) if rows else None)
         room = [v["speedup"] for v in rows if v["bound"] >= out["target"]]
         assert out["speedup_at_error_where_reachable"][k] == (min(room) if room else None)
+
+
+def test_scene_prints_a_scene_file_of_every_value():
+    import tomllib
+
+    r = run("scene", "fig6", "--set", "loop.gain=1e-4")
+    assert r.returncode == 0, r.stderr
+    data = tomllib.loads(r.stdout)
+    assert data["loop"]["gain"] == 1e-4
+    assert data["operating"]["normal_force"] == pytest.approx(7.2e-3)
+    assert "# P-gain: piezo extension per N of force error (m/N)" in r.stdout
+    bad = run("scene", "--set", "loop.gain=7")
+    assert bad.returncode == 2
+    assert "loop.gain" in bad.stderr and "m/N" in bad.stderr and "Traceback" not in bad.stderr
