@@ -4,7 +4,7 @@ Every settable value of lfa-sim (the contact's Table I, the operating point,
 each instrument component's settings) is a dataclass field made by
 :func:`quantity`: its default, unit, limits (both ends, finite wherever a
 physical or instrument range exists), kind and a one-line help.
-:mod:`lfa_sim.schema` collects these fields into the one schema from which
+:mod:`lfa_sim.config.schema` collects these fields into the one schema from which
 scene validation, ``--set``, the device's ``describe``, the recording's units
 and the command-line help are derived.
 

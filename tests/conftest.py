@@ -22,8 +22,8 @@ def rng():
 # with caches of their own (tests/test_first_hour.py, tests/test_cache.py).
 WARM = (
     # the tick loop with each of its contact steppers: the ploughing model's, the laws'
-    "from lfa_sim import scenes\nscenes.load('fig6').engine().advance(100)\n",
-    "from lfa_sim import scenes\nscenes.load('rate_state').engine().advance(100)\n",
+    "from lfa_sim.config import scenes\nscenes.load('fig6').engine().advance(100)\n",
+    "from lfa_sim.config import scenes\nscenes.load('rate_state').engine().advance(100)\n",
     # the integrators of each tier
     "from lfa_sim.physics.parameters import Parameters\n"
     "from lfa_sim.trajectory.run import simulate\n"

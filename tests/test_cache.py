@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from lfa_sim import _cache
+from lfa_sim import cache
 
-PACKAGE = pathlib.Path(_cache.__file__).resolve().parent
+PACKAGE = pathlib.Path(cache.__file__).resolve().parent
 
 
 def compiled_modules():
@@ -30,25 +30,25 @@ def compiled_modules():
 
 
 def test_every_compiled_module_lives_in_a_keyed_room():
-    rooms = {PACKAGE / room for room in _cache.ROOMS}
+    rooms = {PACKAGE / room for room in cache.ROOMS}
     found = list(compiled_modules())
     assert len(found) > 10
     outside = [p for p in found if not any(r in p.parents for r in rooms)]
     assert not outside, f"compiled code outside the cache key's rooms: {outside}"
 
 
-@pytest.mark.parametrize("room", _cache.ROOMS)
+@pytest.mark.parametrize("room", cache.ROOMS)
 def test_cache_folder_follows_the_sources_of_every_room(tmp_path, monkeypatch, room):
     copy = tmp_path / "lfa_sim"
-    for r in _cache.ROOMS:
+    for r in cache.ROOMS:
         shutil.copytree(PACKAGE / r, copy / r, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(_cache, "_HERE", str(copy))
-    before = _cache.sources_digest()
-    assert before == _cache.sources_digest()
+    monkeypatch.setattr(cache, "_HERE", str(copy))
+    before = cache.sources_digest()
+    assert before == cache.sources_digest()
     target = sorted((copy / room).glob("*.py"))[-1]
     with open(target, "a") as fh:
         fh.write("\n# an edit\n")
-    assert _cache.sources_digest() != before
+    assert cache.sources_digest() != before
 
 
 def test_numba_uses_the_keyed_folder_unless_told_otherwise(monkeypatch):
@@ -56,7 +56,7 @@ def test_numba_uses_the_keyed_folder_unless_told_otherwise(monkeypatch):
 
     assert numba.config.CACHE_DIR == os.environ["NUMBA_CACHE_DIR"]
     monkeypatch.setenv("NUMBA_CACHE_DIR", "/somewhere/else")
-    _cache.configure()
+    cache.configure()
     assert os.environ["NUMBA_CACHE_DIR"] == "/somewhere/else"
 
 
@@ -65,7 +65,7 @@ import sys
 sys.path.insert(0, sys.argv[1])
 import lfa_sim
 assert lfa_sim.__file__.startswith(sys.argv[1]), lfa_sim.__file__
-from lfa_sim import scenes
+from lfa_sim.config import scenes
 eng = scenes.load("table1").engine()
 print(repr(float(eng.advance(200).data["piezo_extension"][-1])))
 """

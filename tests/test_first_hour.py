@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from lfa_driver import analysis
 
-from lfa_sim import scenes, schema
 from lfa_sim.cli.common import compile_notice
+from lfa_sim.config import scenes, schema
 from lfa_sim.engine import FLAG_NAMES
 from lfa_sim.engine.layout import FLAG_ADC_LATERAL, FLAG_NO_CONTACT, FLAG_PEAK_LATERAL
 
@@ -152,7 +152,7 @@ def test_durations_out_of_bounds_are_one_line_errors(args, field):
 
 
 def test_the_first_compile_is_announced_and_a_warm_cache_is_not(tmp_path, monkeypatch):
-    from lfa_sim import scenes as sc
+    from lfa_sim.config import scenes as sc
 
     sc.load("fig6").engine().warm_up()  # the tick loop in this process's cache
     assert compile_notice("tick loop") is None

@@ -1,103 +1,94 @@
-"""The rooms of the package and what each may import: the model (physics, numerics) below the
-instrument and its engine, and none of them reaching the wire, the files or the plots."""
+"""The rooms of the package and what each may import. The layering itself is import-linter's
+contracts in pyproject.toml (``lint-imports``, run by .ci/run); here: that those contracts cover
+every room, that no room reaches into another's private names, and what is not a package
+(the scripts) or not an import (the wall clock)."""
 
 import ast
 import pathlib
-
-import pytest
+import tomllib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-FORBIDDEN = {
-    "lfa_sim/physics": {
-        "zmq",
-        "h5py",
-        "msgpack",
-        "matplotlib",
-        "lfa_sim.instrument",
-        "lfa_sim.server",
-        "lfa_sim.engine",
-        "lfa_sim.device",
-        "lfa_sim.recording",
-        "lfa_sim.cli",
-    },
-    "lfa_sim/numerics": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.instrument", "lfa_sim.server"},
-    "lfa_sim/instrument": {
-        "zmq",
-        "h5py",
-        "msgpack",
-        "matplotlib",
-        "scipy",
-        "lfa_sim.server",
-        "lfa_sim.engine",
-        "lfa_sim.physics",
-        "lfa_sim.numerics",
-        "lfa_sim.cli",
-    },
-    "lfa_sim/recording.py": {
-        "zmq",
-        "matplotlib",
-        "lfa_sim.server",
-        "lfa_sim.cli",
-        "lfa_sim.engine",
-        "lfa_sim.schema",
-    },
-    "lfa_sim/device.py": {"zmq", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
-    "lfa_sim/secop.py": {"zmq", "socket", "h5py", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
-    "lfa_sim/engine": {
-        "zmq",
-        "h5py",
-        "msgpack",
-        "matplotlib",
-        "lfa_sim.server",
-        "lfa_sim.cli",
-        "lfa_sim.device",
-        "lfa_sim.schema",
-        "lfa_sim.scenes",
-    },
-    "lfa_sim/quantity.py": {"numpy", "numba", "zmq", "h5py", "lfa_sim.physics", "lfa_sim.instrument"},
-    "lfa_sim/schema.py": {"zmq", "h5py", "numba", "matplotlib", "lfa_sim.engine", "lfa_sim.device"},
-    "lfa_sim/scenes": {"zmq", "h5py", "msgpack", "matplotlib", "lfa_sim.server", "lfa_sim.cli"},
-    "drivers": {"lfa_sim", "scipy", "numba", "h5py", "matplotlib"},
-    "drivers/lfa_driver": {"lfa_sim", "scipy", "numba", "h5py", "matplotlib", "bluesky", "ophyd_async"},
-    "protocols": {"lfa_sim", "zmq", "scipy", "numba", "h5py", "matplotlib"},
-    "scripts": {"lfa_sim"},
-}
+PACKAGE = ROOT / "lfa_sim"
 
 
 def imports_of(path: pathlib.Path):
+    """``(module, names)`` of each import of ``path``, relative imports resolved."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    pkg = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+    rel = path.relative_to(ROOT).with_suffix("").parts
+    pkg = rel[:-1] if rel[-1] != "__init__" else rel[:-1]
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for a in node.names:
-                yield a.name
+                yield a.name, ()
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
-                yield ".".join(base + ([node.module] if node.module else []))
+                base = list(pkg[: len(pkg) - node.level + 1])
+                yield (
+                    ".".join(base + ([node.module] if node.module else [])),
+                    tuple(a.name for a in node.names),
+                )
             else:
-                yield node.module
+                yield node.module, tuple(a.name for a in node.names)
 
 
-BUILT = sorted(r for r in FORBIDDEN if (ROOT / r).is_file() or any((ROOT / r).rglob("*.py")))
+def contracts():
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
 
 
-@pytest.mark.parametrize("room", BUILT)
-def test_room_imports(room):
+def test_the_layers_contract_names_every_room():
+    layers = contracts()[0]["layers"]
+    named = {m.strip() for layer in layers for m in layer.split("|")}
+    rooms = {
+        f"lfa_sim.{p.stem if p.is_file() else p.name}"
+        for p in PACKAGE.iterdir()
+        if (p.suffix == ".py" or (p / "__init__.py").exists()) and p.name not in ("__init__.py", "_moved.py")
+    }
+    assert rooms - named == set(), "a room the layers contract does not place"
+    assert named - rooms == set(), "the contract names a room that is not there"
+
+
+def test_the_device_contract_names_every_part_of_the_device():
+    device = [c for c in contracts() if c["type"] == "layers" and "device" in c["name"]][0]
+    named = {m.strip() for layer in device["layers"] for m in layer.split("|")}
+    parts = {
+        f"lfa_sim.device.{p.stem if p.is_file() else p.name}"
+        for p in (PACKAGE / "device").iterdir()
+        if (p.suffix == ".py" or (p / "__init__.py").exists()) and p.name != "__init__.py"
+    }
+    assert parts == named
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "lfa_sim" else parts[0]
+
+
+def test_no_room_imports_another_rooms_private_names():
     bad = []
-    where = ROOT / room
-    paths = [where] if where.is_file() else list(where.rglob("*.py"))
-    assert paths, room
-    for path in paths:
-        for name in imports_of(path):
-            for forbidden in FORBIDDEN[room]:
-                if name == forbidden or name.startswith(forbidden + "."):
-                    bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    for path in PACKAGE.rglob("*.py"):
+        if path == PACKAGE / "__init__.py":
+            continue  # the package itself: it sets up its leaves (the cache, the moved paths)
+        mine = _room(".".join(path.relative_to(ROOT).with_suffix("").parts))
+        for module, names in imports_of(path):
+            if not module or not module.startswith("lfa_sim") or _room(module) == mine:
+                continue
+            hidden = [n for n in names if n.startswith("_") and not n.startswith("__")]
+            hidden += [p for p in module.split(".")[1:] if p.startswith("_")]
+            if hidden:
+                bad.append(f"{path.relative_to(ROOT)}: {module} {hidden}")
+    assert not bad, bad
+
+
+def test_scripts_import_the_drivers_only():
+    bad = []
+    for path in (ROOT / "scripts").rglob("*.py"):
+        for module, _ in imports_of(path):
+            if module and module.split(".")[0] == "lfa_sim":
+                bad.append(f"{path.relative_to(ROOT)} imports {module}")
     assert not bad, bad
 
 
 def test_physics_has_no_wall_clock():
-    for path in (ROOT / "lfa_sim/physics").rglob("*.py"):
-        names = set(imports_of(path))
+    for path in (PACKAGE / "physics").rglob("*.py"):
+        names = {m for m, _ in imports_of(path)}
         assert "time" not in names and "datetime" not in names, path

@@ -68,20 +68,20 @@ def json_objects(text: str) -> list:
 TABLE1_CHECK = """
 import tomllib, pathlib
 listed = {}
-text = (pathlib.Path(lfa_sim.__file__).parent / "scenes/table1.toml").read_text()
+text = (pathlib.Path(lfa_sim.__file__).parent / "config/scenes/table1.toml").read_text()
 for section, table in tomllib.loads(text).items():
     for key, value in table.items():
         listed[f"{section}.{key}"] = value
-paper = {p for p in lfa_sim.schema.VALUES if p.split(".")[0] in ("contact", "operating")}
+paper = {p for p in lfa_sim.config.schema.VALUES if p.split(".")[0] in ("contact", "operating")}
 assert paper <= set(listed), paper - set(listed)
-assert all(lfa_sim.schema.VALUES[p].default == listed[p] for p in paper)
+assert all(lfa_sim.config.schema.VALUES[p].default == listed[p] for p in paper)
 """
 
 
 def test_a_speed_only_law_takes_three_files(tmp_path):
     copy = copy_package(tmp_path)
     material, params = copy / "physics" / "material.py", copy / "physics" / "parameters.py"
-    table1 = copy / "scenes" / "table1.toml"
+    table1 = copy / "config" / "scenes" / "table1.toml"
     # parameters.py: the name, one parameter of its own, its kernel slot
     edit(params, 'LAW_CHOICES = ("bingham", "arctan"', ', "tanh"')
     edit(
@@ -132,7 +132,7 @@ def test_a_speed_only_law_takes_three_files(tmp_path):
         "tanh_speed = 1e-3            # speed scale of the tanh law (m/s)\n",
         before=True,
     )
-    assert changed(copy) == ["physics/material.py", "physics/parameters.py", "scenes/table1.toml"]
+    assert changed(copy) == ["config/scenes/table1.toml", "physics/material.py", "physics/parameters.py"]
 
     out = run(
         copy,
@@ -141,17 +141,17 @@ def test_a_speed_only_law_takes_three_files(tmp_path):
         + """
 import json
 from lfa_sim.cli import main
-from lfa_sim import scenes
+from lfa_sim.config import scenes, schema
 from lfa_sim.engine import linear
 main(["steady", "--set", "law=tanh", "--set", "tanh_speed=1e-3", "--json"])
 tr = __import__("lfa_sim.trajectory", fromlist=["simulate"]).simulate(
-    lfa_sim.schema.model_parameters({"law": "tanh", "tanh_speed": 1e-3}), 7.2e-3, 28e-6, 2.0, model="reduced"
+    schema.model_parameters({"law": "tanh", "tanh_speed": 1e-3}), 7.2e-3, 28e-6, 2.0, model="reduced"
 )
 print(json.dumps({"last_lateral_force": float(tr.lateral_force[-1]), "law": tr.plan.law}))
 # the instrument: 40 s of sliding through the tick loop at half the load, then its steady sliding
 sc = scenes.with_overrides(scenes.load("fig6"), ["contact.law=tanh", "operating.normal_force=2e-3"])
 lin = linear.scan(sc, [2e-3])[0]
-print(json.dumps({"scene_law": sc.contact.law, "help": lfa_sim.schema.VALUES["contact.law"].quantity.help,
+print(json.dumps({"scene_law": sc.contact.law, "help": schema.VALUES["contact.law"].quantity.help,
                   "true_lateral_force": lin.channels["true_lateral_force"],
                   "true_normal_force": lin.channels["true_normal_force"]}))
 """,
@@ -221,7 +221,7 @@ def lowpass_step(state, settings, x):
 SINE = """
 import json, math
 import numpy as np
-from lfa_sim import scenes
+from lfa_sim.config import scenes
 from lfa_sim.cli import main
 from lfa_sim.engine import linear
 from lfa_sim.engine.layout import E_CMD, MANUAL, MD_PHASE, N_CH

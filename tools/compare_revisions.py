@@ -37,11 +37,16 @@ CAPTURE = r"""
 import sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
-from lfa_sim import scenes
+try:  # the folders of 0.2 and later
+    from lfa_sim.config import scenes
+    from lfa_sim.engine.calibration import calibrate
+except ImportError:
+    from lfa_sim import scenes
+    from lfa_sim.calibration import calibrate
+from lfa_sim.engine import linear
 from lfa_sim.physics import stability, steady
 from lfa_sim.physics.parameters import Parameters
 from lfa_sim.trajectory import simulate
-from lfa_sim.calibration import calibrate
 res = {}
 eng = scenes.load("fig6").engine()
 blocks = list(eng.run(6.0))
@@ -66,6 +71,15 @@ res["steady friction"] = st.friction_force
 res["steady dF/dv"] = st.dF_dv
 res["hurwitz margin"] = stability.hurwitz_margin(p, F, V)
 res["stability boundary"] = stability.stability_boundary(p, V[0])[0]
+# the instrument's own linear analysis: the loop's margins and the period map at fig6's sliding
+# (the carried vector's order may differ between revisions: compared through what it gives)
+L, lin = linear.loop(scenes.load("fig6"))
+m = L.margins()
+keys = ("crossover_Hz", "phase_margin_deg", "gain_margin_dB", "phase_crossover_Hz", "bandwidth_Hz")
+res["loop margins"] = np.array([m[k] for k in keys])
+res["period map spectral radius"] = np.array([lin.spectral_radius])
+res["period map |eigenvalues|, sorted"] = np.sort(np.abs(lin.eigenvalues))
+res["period map channels"] = np.array([lin.channels[k] for k in sorted(lin.channels)])
 np.savez(sys.argv[2], **res)
 """
 
@@ -105,7 +119,10 @@ def _load(src: str, name: str):
 
 
 def _cases(name: str) -> dict:
-    sc = importlib.import_module(name + ".scenes")
+    try:  # the folders of 0.2 and later
+        sc = importlib.import_module(name + ".config.scenes")
+    except ImportError:
+        sc = importlib.import_module(name + ".scenes")
     tr = importlib.import_module(name + ".trajectory")
     pa = importlib.import_module(name + ".physics.parameters")
     p = pa.Parameters()

@@ -18,8 +18,9 @@ import time
 
 import numpy as np
 
-from lfa_sim import measure, scenes
+from lfa_sim.config import scenes
 from lfa_sim.engine import linear
+from lfa_sim.outputs import measure
 
 SPEEDS = (8e-6, 12e-6, 20e-6, 28e-6, 40e-6)
 GAINS = (2.5e-5, 5e-5, 2e-4)

@@ -34,7 +34,7 @@ import os
 import re
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 
 import lfa_protocol as P
 import numpy as np
@@ -132,7 +132,7 @@ class LFA:
                     "WrongType", f"{client_key}: not a secret key file (NAME.key_secret)", "client_key"
                 )
             self._curve = (server_public, public, secret)
-        self._ctx = zmq.Context.instance()
+        self._ctx: zmq.Context = zmq.Context.instance()
         self._closed = False
         self._sock = self._connect()
         self._ids = itertools.count(int.from_bytes(os.urandom(4), "little"))
@@ -188,7 +188,10 @@ class LFA:
         own = sock is None
         limit = self.timeout if timeout is None else float(timeout)
         interval = limit / (self.retries + 1)
-        with self._lock if own else _nolock():
+        held: AbstractContextManager = nullcontext()
+        if own:
+            held = self._lock
+        with held:
             deadline = time.monotonic() + limit  # from now: the connection is ours
             unsent = time.monotonic()  # since when it could not be sent
             while True:
@@ -589,7 +592,8 @@ class LFA:
         if upto <= given:
             return given
         lo, hi = offset + given, offset + upto
-        out, n0 = {}, 0
+        out: dict[str, list] = {}
+        n0 = 0
         for b in parts:
             n = b["channels"]["normal_force"].size
             a, z = max(lo, n0), min(hi, n0 + n)
@@ -675,11 +679,3 @@ def heartbeat(connect, renew, period: float, stop: threading.Event, lost) -> thr
     t = threading.Thread(target=beat, name="lfa-heartbeat", daemon=True)
     t.start()
     return t
-
-
-class _nolock:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False

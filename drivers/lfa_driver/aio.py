@@ -43,12 +43,12 @@ class AsyncLFA:
             protocol,
         )
         self._ctx = zmq.asyncio.Context.instance()
-        self._sock = None
+        self._sock: zmq.asyncio.Socket | None = None
         self._reader: asyncio.Task | None = None
         self._pending: dict = {}
         self._ids = itertools.count(int.from_bytes(os.urandom(4), "little"))
         self._token: str | None = None
-        self._lease_lock: asyncio.Lock | None = None
+        self._lease_lock = asyncio.Lock()  # made again by each connect, in its event loop
         self._lease_depth = 0
         self._lease_lost: str | None = None
         self._heartbeat: tuple | None = None  # (thread, stop event, its driver)
@@ -92,8 +92,10 @@ class AsyncLFA:
         return False
 
     async def _read_replies(self):
+        sock = self._sock
+        assert sock is not None  # started by connect, cancelled by close before the socket goes
         while True:
-            frame = await self._sock.recv()
+            frame = await sock.recv()
             try:
                 msg = P.decode_reply(frame)
             except LFAError:
@@ -122,8 +124,11 @@ class AsyncLFA:
         while loop.time() < deadline:
             fut = loop.create_future()
             self._pending[rid] = fut
+            sock = self._sock
+            if sock is None:
+                raise LFAError("HardwareError", "the driver was closed while the request waited", "op")
             try:
-                await self._sock.send(frame)
+                await sock.send(frame)
                 msg = await asyncio.wait_for(fut, min(interval, max(0.0, deadline - loop.time())))
             except TimeoutError:
                 continue
@@ -179,8 +184,9 @@ class AsyncLFA:
                     await self._stop_heartbeat()
                 self._lease_lost = None
                 lease = await self.request("lease", value="acquire")
-                self._token = lease["token"]
-                self._start_heartbeat(self._token, float(lease["lease_time"]) / 4.0)
+                token = str(lease["token"])
+                self._token = token
+                self._start_heartbeat(token, float(lease["lease_time"]) / 4.0)
             self._lease_depth += 1
 
     async def release_control(self) -> None:

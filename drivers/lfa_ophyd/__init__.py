@@ -58,11 +58,12 @@ from bluesky.protocols import (
 )
 from event_model import DataKey, compose_stream_resource
 from lfa_driver.aio import AsyncLFA
-from lfa_protocol import LFAError
+from lfa_protocol import LFAError, settled
 from ophyd_async.core import (
     AsyncStatus,
     Device,
     SignalBackend,
+    SignalMetadata,
     SignalR,
     SignalRW,
     StandardReadable,
@@ -80,8 +81,6 @@ TRACE_CHANNELS = {
     "piezo_extension": "m",
     "stage_position": "m",
 }
-SETTLED = 0.02  # of the target, or 20 uN: the normal force has settled
-SETTLED_ABS = 20e-6  # N
 #: the block statistics read at trigger, and those hinted (what a BestEffortCallback shows)
 STATISTICS = (("lateral_force", "N"), ("normal_force", "N"), ("depth", "m"), ("piezo_extension", "m"))
 HINTED = ("lateral_force_mean", "normal_force_mean", "depth_mean")
@@ -219,7 +218,7 @@ class LFASignalBackend(SignalBackend):
 
     async def get_datakey(self, source: str) -> DataKey:
         d = self.link.description[self.name]
-        metadata = {}
+        metadata: SignalMetadata = {}
         if d.get("units") not in (None, ""):
             metadata["units"] = d["units"]
         if "precision" in d:
@@ -337,7 +336,7 @@ class NormalForce(_Movable):
                 f" ({fault}; clear_fault once retracted)" if fault else ""), "state")  # fmt: skip
         for _ in range(600):
             d = await lfa.acquire(0.1, allow_state_change=True)
-            if abs(float(np.mean(d["normal_force"])) - value) <= max(SETTLED * abs(value), SETTLED_ABS):
+            if settled(float(np.mean(d["normal_force"])), value):
                 return
         raise LFAError(
             "Timeout", f"the normal force did not settle at {value:g} N in 60 s of instrument time"

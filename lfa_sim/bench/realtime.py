@@ -21,7 +21,7 @@ def realtime(scene_name="fig6", duration=3600.0, chunk=60.0, progress=print):
     import resource
     import tracemalloc
 
-    from .. import scenes, schema
+    from ..config import scenes, schema
 
     sc = scenes.load(scene_name)
     need = 1.2 * duration * sc.drive_speed + 1e-3
@@ -68,7 +68,7 @@ def against_lsoda(scene_name="fig6", seconds=20.0, repeats=5, progress=print) ->
     1%.  Medians of ``repeats``, the two in turn (``ratio_range``: the ratio in each turn); the
     ratio holds across hosts where absolute speeds do not.
     None for a rate-and-state scene (no Eq. (26) to solve)."""
-    from .. import scenes
+    from ..config import scenes
     from ..physics import rate_state
     from ..trajectory import initial_state, state_scales
     from .workprecision import scipy_time, user_rhs_factory
@@ -117,7 +117,7 @@ def breakdown(scene_name="fig6", seconds=4.0, start=6.0, repeats=5) -> dict:
     for them drawn alone.  A period is "stick" when the tip slides slower than the stage drives
     (the spring loads), "slip" otherwise.
     """
-    from .. import scenes, schema
+    from ..config import scenes, schema
     from ..engine.layout import E_H, N_CH, ST_RTOL
     from ..engine.ticks import advance, contact_tier, quiet_noise, replay_contact
     from ..instrument.daq import DQ_DT

@@ -14,7 +14,7 @@ def sweep_bench(points: int = 32, duration: float = 5.0, progress=print) -> dict
     wall time per point and worker, less a point's own compute time)."""
     from distributed import Client
 
-    from .. import sweep as S
+    from ..outputs import sweep as S
 
     axes = [S.parse_grid(f"operating.drive_speed=2e-6..40e-6:{points}:log")]
     opts = S.SweepOptions(duration=duration, measures=("regime", "lateral_force_mean_N", "compute_s"))

@@ -285,9 +285,9 @@ def _colour(method: str, methods: list) -> str:
 
 
 def plot(result, path):
-    from ..plots import _plt
+    from ..outputs.plots import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     scenes_ = sorted({r["scene"] for r in result["runs"]})
     # a method keeps its colour in every panel, whichever methods failed there
     methods_all = sorted({r["method"] for r in result["runs"]})

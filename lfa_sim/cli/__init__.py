@@ -4,8 +4,10 @@ Every number on the command line is in SI units (N, m, m/s, Pa, kg); every
 number printed carries its unit, in the text and in the JSON keys.
 Bad input ends with a one-line error and exit status 2, never a traceback.
 
-A new command goes into the family it belongs to (:mod:`.physics`,
-:mod:`.trajectory`, :mod:`.instrument`, :mod:`.device`, :mod:`.bench`): a
+A new command goes into the module of its family (:mod:`.steady`,
+:mod:`.stability`, :mod:`.loop`, :mod:`.velocity_step`, :mod:`.figures`,
+:mod:`.instrument`, :mod:`.device`, :mod:`.trajectory`, :mod:`.sweep`,
+:mod:`.bench`), or a module of its own listed in ``FAMILIES``: a
 ``cmd_NAME(args) -> int`` and its parser in that module's ``register``.
 """
 
@@ -15,10 +17,10 @@ import sys
 
 from .. import __version__
 from ..errors import LfaSimError
-from . import bench, device, instrument, physics, sweep, trajectory
+from . import bench, device, figures, instrument, loop, stability, steady, sweep, trajectory, velocity_step
 from .common import EXIT_USAGE, Parser
 
-FAMILIES = (physics, instrument, device, trajectory, sweep, bench)
+FAMILIES = (steady, stability, loop, velocity_step, figures, instrument, device, trajectory, sweep, bench)
 
 
 def build_parser() -> Parser:

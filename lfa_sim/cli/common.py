@@ -8,9 +8,9 @@ import sys
 
 import numpy as np
 
-from .. import schema
+from ..config import schema
 from ..errors import ParameterError, UsageError
-from ..writers import json_default
+from ..outputs.writers import json_default
 
 EXIT_USAGE = 2
 
@@ -111,7 +111,7 @@ def add_model_set(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None
 
 def scene_help(default: str | None = "table1") -> str:
     """The built-in scenes (from the registry, so that a new one is listed), or a TOML file."""
-    from ..scenes import BUILTIN
+    from ..config.scenes import BUILTIN
 
     names = [f"{n} (default)" if n == default else n for n in BUILTIN]
     return ", ".join(names) + ", or a .toml file"
@@ -140,10 +140,10 @@ def is_cached(module: str, function: str) -> bool:
     :data:`COMPILES`)."""
     import os
 
-    from .. import _cache
+    from .. import cache
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    return _cache.is_compiled(os.path.join(root, module), function)
+    return cache.is_compiled(os.path.join(root, module), function)
 
 
 def compile_notice(what: str) -> str | None:
@@ -176,7 +176,31 @@ def progress_bar(total: float, enabled: bool, unit: str = "s", desc: str = "simu
     return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, leave=False)
 
 
+def scene_of(args, extra=()):
+    """The scene of ``--scene``, with ``--set SECTION.KEY=VALUE`` and the operating point given."""
+    from ..config import scenes
+
+    sc = scenes.load(args.scene)
+    sets = list(args.set or [])
+    for name in ("normal_force", "drive_speed"):
+        v = getattr(args, name, None)
+        if v is not None:
+            sets.append(f"operating.{name}={v}")
+    return scenes.with_overrides(sc, sets + list(extra))
+
+
+def add_scene(p):
+    p.add_argument(
+        "--scene", default=None, metavar="NAME",
+        help=f"the instrument of a scene ({scene_help(None)}): its steady sliding and its "
+        "stability as a sampled-data system (the tick loop's one-period map: springs, piezo, heads, "
+        "filters, the digital PI); --set then takes the scene's SECTION.KEY=VALUE. Without it: Eq. (26)",
+    )  # fmt: skip
+
+
 __all__ = [
+    "scene_of",
+    "add_scene",
     "announce_compile",
     "compile_notice",
     "is_cached",

@@ -34,7 +34,7 @@ def _speed(text: str) -> float:
 
 
 def cmd_serve(args) -> int:
-    from ..server import ServeOptions, serve
+    from ..device.zmq.serving import ServeOptions, serve
 
     speed = _speed(args.speed)
     lease = positive("--lease-time", args.lease_time, "s", high=3600)
@@ -135,7 +135,7 @@ def cmd_ctl(args) -> int:
 
 
 def cmd_keys(args) -> int:
-    from ..server import make_keys
+    from ..device.zmq.admission import make_keys
 
     public, secret = make_keys(args.folder, args.name, force=args.force)
     emit(args, {"public": public, "secret": secret}, f"wrote {public} and {secret}")

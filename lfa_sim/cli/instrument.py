@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from ..errors import ParameterError
-from ..writers import RunWriter
+from ..outputs.writers import RunWriter
 from .common import add_json, announce_compile, emit, positive, progress_bar, scene_help
 
 #: the longest run (s of instrument time): its judged channels are held in memory (16 B a sample)
@@ -60,8 +60,9 @@ def _acquire(eng, duration: float, writer, bar):
 
 
 def cmd_run(args) -> int:
-    from .. import measure, scenes
+    from ..config import scenes
     from ..engine import CHANNEL_UNITS, FLAG_NAMES
+    from ..outputs import measure
 
     sc = scenes.load(args.scene)
     if args.set:
@@ -144,7 +145,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_scene(args) -> int:
-    from .. import scenes, schema
+    from ..config import scenes, schema
 
     sc = scenes.load(args.scene)
     if args.set:
@@ -155,7 +156,7 @@ def cmd_scene(args) -> int:
 
 def register(sub) -> None:
     """The instrument commands' parsers."""
-    from .. import schema
+    from ..config import schema
 
     s = sub.add_parser(
         "scene",

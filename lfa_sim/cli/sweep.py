@@ -16,7 +16,7 @@ def cmd_sweep(args) -> int:
         raise ParameterError(
             "sweep", "dask, distributed, xarray", "installed: pip install 'lfa-sim[sweep]'"
         ) from None
-    from .. import sweep as S
+    from ..outputs import sweep as S
 
     axes = [S.parse_grid(g) for g in args.grid or []]
     duration = positive("--duration", args.duration, "s", high=3600.0, low=1e-3)
@@ -76,7 +76,7 @@ def _report(ds, n, args, measures, duration):
 
 
 def register(sub) -> None:
-    from ..sweep import DEFAULT_MEASURES, MEASURES
+    from ..outputs.sweep import DEFAULT_MEASURES, MEASURES
 
     s = sub.add_parser(
         "sweep",

@@ -6,9 +6,9 @@ import os
 import subprocess
 import time
 
-from .. import schema
+from ..config import schema
 from ..errors import ParameterError
-from ..writers import write_trace
+from ..outputs.writers import write_trace
 from .common import (
     add_model_set,
     announce_compile,
@@ -40,7 +40,8 @@ def cmd_explain(args) -> int:
     from ..trajectory import plan
 
     if args.scene:
-        from .. import engine, scenes
+        from .. import engine
+        from ..config import scenes
 
         sc = scenes.load(args.scene)
         ip = engine.plan(sc.contact, sc.normal_force, sc.drive_speed, sc.nominal)

@@ -298,7 +298,7 @@ class Engine:
         """Drive the stage at the drive speed from now on (in the manual phase)."""
         self._s.stg[S_COMMAND] = self.drive_speed
 
-    # -- commands of a device (see lfa_sim.device) -------------------------------------
+    # -- commands of a device (see lfa_sim.device.core) -------------------------------------
     def hold(self):
         """Stay retracted until :meth:`approach` (the device's idle state)."""
         self._s.md[MD_AUTOSTART] = 0

@@ -2,7 +2,7 @@
 
 The container holds no validation: each field declares its unit, limits
 and help (:func:`lfa_sim.quantity.quantity`), and values enter through
-:mod:`lfa_sim.schema`, which checks them.  Fields may be floats or numpy arrays; every physics
+:mod:`lfa_sim.config.schema`, which checks them.  Fields may be floats or numpy arrays; every physics
 function broadcasts over them, so a parameter family is one call.
 
 The compiled kernels take the same numbers packed into a flat float64 vector
@@ -178,3 +178,19 @@ def kernel_vector(p: Parameters, normal_force: float, drive_speed: float, law: i
     if not np.all(np.isfinite(v)):
         raise ValueError("kernel parameters must be finite")
     return v
+
+
+def domain_warnings(p: Parameters, depth: float, *, what: str = "penetration depth") -> list[str]:
+    """Where a depth leaves the model's domain, say so (empty list: inside)."""
+    out = []
+    if depth > p.film_thickness:
+        out.append(
+            f"{what} {depth:.3g} m exceeds the film thickness {p.film_thickness:.3g} m: "
+            "the substrate would be reached, outside the model"
+        )
+    if depth > p.R:
+        out.append(
+            f"{what} {depth:.3g} m exceeds the tip radius {p.R:.3g} m: "
+            "the paraboloid areas of Eq. (22) no longer hold"
+        )
+    return out

@@ -422,7 +422,7 @@ def _simulate_tier(p, normal_force, drive_speed, duration, o: RunOptions) -> Tra
     if run.tier == kernels.QUASISTATIC:
         speeds = y_out[:, 2]  # solved for with the states (advance_states)
         y_out = y_out[:, :2]
-    from ..schema import domain_warnings
+    from ..physics.parameters import domain_warnings
 
     pl = run.plan
     if pl.law != p.law:

@@ -38,6 +38,19 @@ def speaks_1_1(v: str) -> bool:
     return v != V1_0
 
 
+#: a normal force has settled at its target when within this fraction of it, or within
+#: SETTLED_ABS (N) for small targets: what "done" means for a client that sets the normal force
+#: (the SECoP node's BUSY, the ophyd-async device's status) (SPEC.md)
+SETTLED = 0.02
+SETTLED_ABS = 20e-6
+
+
+def settled(measured: float, target: float) -> bool:
+    """Whether a measured normal force (N, a mean over the last 0.1 s or more) has settled at
+    ``target`` (N): within :data:`SETTLED` of it, or :data:`SETTLED_ABS`."""
+    return abs(measured - target) <= max(SETTLED * abs(target), SETTLED_ABS)
+
+
 MAX_MESSAGE = 1 << 14  # bytes, a request frame: refused before it is unpacked
 MAX_BLOCK = 64 << 20  # bytes, a data block frame, or a reply (fetch returns blocks)
 MAX_FETCH = 48 << 20  # bytes of blocks one fetch returns at most (a client asks for fewer blocks)
@@ -91,6 +104,9 @@ class LFAError(Exception):
         self.error_class = error_class
         self.text = text
         self.field = field
+        #: set where a request frame is decoded: the id and the version of the request it answers
+        self.request_id: int | str | None = None
+        self.version: str | None = None
 
     def as_dict(self) -> dict:
         out = {"class": self.error_class, "text": self.text}
@@ -190,7 +206,7 @@ def _check_id(rid):
 def encode_request(req: Request) -> bytes:
     """A request frame; one the other end would refuse (over the size or string limits) is
     refused here, with the reason, rather than sent."""
-    msg = {"v": req.v, "id": req.id, "op": req.op}
+    msg: dict[str, object] = {"v": req.v, "id": req.id, "op": req.op}
     if req.name is not None:
         msg["name"] = req.name
     if req.value is not None:
@@ -383,6 +399,9 @@ __all__ = [
     "V1_0",
     "V1_1",
     "speaks_1_1",
+    "settled",
+    "SETTLED",
+    "SETTLED_ABS",
     "VERSION",
     "VERSIONS",
     "BLOCK_VERSION",

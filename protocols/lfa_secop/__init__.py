@@ -5,7 +5,7 @@ TCP: one message per line, ``ACTION[ SPECIFIER[ JSON]]``, ended by LF.  This
 module splits and joins such lines, checks them against limits before any
 JSON is parsed, and builds the pieces every node needs: the identification,
 values with their qualifiers, error replies, and datainfo.  It knows nothing
-of the instrument; ``lfa_sim.secop`` is the node.
+of the instrument; ``lfa_sim.device.secop.node`` is the node.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from lfa_sim import scenes
+from lfa_sim.config import scenes
 from lfa_sim.engine.facade import concatenate
 from lfa_sim.physics import rate_state as rs
 

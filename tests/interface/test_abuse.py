@@ -160,7 +160,7 @@ def test_fetches_never_read_and_many_frames_keep_memory_bounded(server_factory):
 
 
 def test_a_fetch_refused_while_its_data_wait_unread_says_so(server_factory):
-    from lfa_sim.budgets import PEER_BURST, PEER_RATE
+    from lfa_sim.device.budgets import PEER_BURST, PEER_RATE
 
     SENT = 8  # 7.4 MB each: the client reads none of them until the end, and holds about two
     srv = server_factory(speed="20").wait_ready()
@@ -479,7 +479,7 @@ def test_the_bytes_an_observer_fetches_count_against_its_budget(server_factory):
     # fetches of 100 blocks (about 7 MB each), read as they come: charged for the bytes as well
     # as the time, one peer gets at most its burst and then its rate's worth; charged for the
     # time alone (about 1 ms each) it got every one (a loaded machine serves fewer, never more)
-    from lfa_sim.server import BYTE_COST, PEER_BURST, PEER_RATE
+    from lfa_sim.device.budgets import BYTE_COST, PEER_BURST, PEER_RATE
 
     srv = server_factory(speed="20").wait_ready()
     time.sleep(3.0)  # the ring fills
@@ -549,7 +549,7 @@ def test_a_message_of_many_frames_closes_its_connection_and_says_why(server_fact
 
 # -- low ------------------------------------------------------------------------------------------
 def test_an_ipv6_loopback_bind_keeps_its_brackets(server_factory):
-    from lfa_sim.server import data_endpoint_for
+    from lfa_sim.device.zmq.admission import data_endpoint_for
 
     assert data_endpoint_for("tcp://[::1]:5555") == "tcp://[::1]:5556"
     try:
@@ -638,11 +638,11 @@ def test_the_refused_addresses_stay_bounded(monkeypatch):
     # PEERS entries, the expired ones are forgotten before a new one is added
     from types import SimpleNamespace
 
-    from lfa_sim import server
+    from lfa_sim.device.zmq import admission as server
 
     peer = {"address": None}
-    monkeypatch.setattr(server, "_connection_of", lambda frame: (3, (peer["address"], 4000)))
-    monkeypatch.setattr(server, "_drop_connection", lambda conn: True)
+    monkeypatch.setattr(server, "connection_of", lambda frame: (3, (peer["address"], 4000)))
+    monkeypatch.setattr(server, "drop_connection", lambda conn: True)
     logged = []
     srv = SimpleNamespace(
         zap=object(), _refused={}, _bad={}, _dropped=0, _dropped_logged=-1e9, _log=logged.append
@@ -651,7 +651,7 @@ def test_the_refused_addresses_stay_bounded(monkeypatch):
     for i in range(3 * server.PEERS):
         peer["address"] = f"10.0.{i // 256}.{i % 256}"
         for _ in range(server.FLOOD_MESSAGES):  # a flood from each address: each is refused
-            server.Server._drop_many_frames(srv, frames, now=i * server.REFUSE_AFTER_MANY_FRAMES / 100)
+            server.Admission._drop_many_frames(srv, frames, now=i * server.REFUSE_AFTER_MANY_FRAMES / 100)
     assert len(srv._refused) <= server.PEERS and len(srv._bad) <= server.PEERS
     assert peer["address"] in srv._refused  # the latest is refused
     assert any("refused for" in line for line in logged)

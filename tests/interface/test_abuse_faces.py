@@ -176,7 +176,7 @@ def test_a_frozen_secop_writer_lets_the_lease_lapse(server_factory):
 
 
 def test_idle_secop_connections_are_closed_and_one_address_cannot_take_every_place(server_factory):
-    from lfa_sim.secop_server import MAX_CLIENTS, PER_ADDRESS
+    from lfa_sim.device.secop.shell import MAX_CLIENTS, PER_ADDRESS
 
     srv, port = secop_server(server_factory, "--secop-idle", "2")
     idle = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in range(PER_ADDRESS)]
@@ -239,7 +239,7 @@ def test_one_message_of_many_frames_refuses_no_neighbour(server_factory):
 
 
 def test_a_driver_made_during_a_refusal_works_once_it_ends(server_factory):
-    from lfa_sim.server import FLOOD_MESSAGES, REFUSE_AFTER_MANY_FRAMES
+    from lfa_sim.device.zmq.admission import FLOOD_MESSAGES, REFUSE_AFTER_MANY_FRAMES
 
     srv = server_factory().wait_ready()
     for _ in range(FLOOD_MESSAGES + 2):  # a flood of bad messages: the address is refused a while

@@ -39,7 +39,7 @@ def test_an_idle_server_at_max_speed_keeps_real_time(server_factory):
 
 
 def test_tare_over_the_wire(server_factory):
-    """(How well a tare takes out the drift: tests/test_device.py, on seeded noise.)"""
+    """(How well a tare takes out the drift: tests/device/test_device.py, on seeded noise.)"""
     srv = server_factory(speed="max").wait_ready()
     with LFA(srv.endpoint) as lfa:
         with lfa.control():
@@ -47,7 +47,7 @@ def test_tare_over_the_wire(server_factory):
             assert lfa.tare() == {"state": "idle"}
             tared = lfa.acquire(seconds=1.0)
     # within a few of the ADC's steps (6 nm of the normal head: about 6 uN); how well a tare takes
-    # out drift, on seeded noise: tests/test_device.py
+    # out drift, on seeded noise: tests/device/test_device.py
     for name in ("normal_force", "lateral_force"):
         assert abs(float(np.mean(tared[name]))) < 15e-6, name
 

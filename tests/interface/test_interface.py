@@ -333,7 +333,7 @@ def test_sim_namespace_and_describe(server_factory):
 def test_a_killed_recording_server_leaves_a_readable_file(server_factory, tmp_path):
     import h5py
 
-    from lfa_sim.recording import read
+    from lfa_sim.outputs.recording import read
 
     path = tmp_path / "run.h5"
     srv = server_factory("--record", str(path), speed="realtime").wait_ready()
@@ -358,4 +358,11 @@ def test_a_killed_recording_server_leaves_a_readable_file(server_factory, tmp_pa
         assert entry["instrument/calibration"].attrs["NX_class"] == "NXparameters"
         assert entry["instrument/calibration/springs.k_l"].attrs["units"] == "N/m"
         note = json.loads(entry["note/data"][()])
+        # every value of every section of the instrument, as the scene in the note lists them
+        cal = entry["instrument/calibration"]
+        for section in ("springs", "daq", "piezo", "loop", "stage", "approach"):
+            for key, value in note["scene"][section].items():
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    assert cal[f"{section}.{key}"][()] == value, f"{section}.{key}"
+        assert cal["heads.normal.sensitivity"].attrs["units"] == "V/m"
         assert note["protocol"] == P.VERSION and note["scene"]["name"] == "fig6"

@@ -8,7 +8,7 @@ import pytest
 from frappy.client import SecopClient
 from lfa_driver import LFA
 
-from lfa_sim.device import STATES
+from lfa_sim.device.tables import STATES
 
 from .conftest import free_ports
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lfa_sim import schema
+from lfa_sim.config import schema
 from lfa_sim.errors import ParameterError
 from lfa_sim.numerics import kernels
 from lfa_sim.numerics import ros2 as ros2_mod
@@ -285,7 +285,7 @@ def test_regularised_law_is_the_logarithmic_one_away_from_rest():
 
 
 def test_a_scene_selects_a_rate_state_law_and_the_schema_checks_its_values():
-    from lfa_sim import scenes
+    from lfa_sim.config import scenes
 
     sc = scenes.from_dict({"contact": {"law": "slip", "a": 0.02, "b": 0.01}})
     assert sc.contact.law == "slip" and sc.contact.a == 0.02

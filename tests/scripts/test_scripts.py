@@ -132,7 +132,7 @@ def test_tune_feedback_puts_the_models_predictions_beside_the_measurements(serve
 
 
 def test_calibrate_recovers_the_true_constants(server, tmp_path):
-    from lfa_sim import scenes
+    from lfa_sim.config import scenes
 
     out, f = run(server, "calibrate.py", tmp_path, "--apply")
     f.close()

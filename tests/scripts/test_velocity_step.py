@@ -9,7 +9,7 @@ import sys
 import h5py
 import pytest
 
-from lfa_sim import scenes
+from lfa_sim.config import scenes
 from tests.interface.conftest import ServerProcess
 from tests.scripts.test_scripts import SCRIPTS, run
 

@@ -1,0 +1,1 @@
+"""SECoP: the node, sans-I/O (:mod:`.node`), and its TCP shell (:mod:`.shell`)."""
