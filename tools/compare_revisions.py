@@ -104,7 +104,11 @@ def outputs(base: str, head: str) -> int:
             print(f"  {k:40s} DIFFERENT SHAPES {x.shape} {y.shape}")
             continue
         rel = float(np.max(np.abs(x - y) / np.maximum(np.abs(x), 1e-300)))
-        print(f"  {k:40s} largest relative difference {rel:.3g}")
+        # against the array's largest magnitude: what a difference means for values near zero
+        # (the map's fastest eigenvalues, a channel crossing zero)
+        scale = float(np.max(np.abs(x))) or 1e-300
+        of_max = float(np.max(np.abs(x - y))) / scale
+        print(f"  {k:40s} largest relative difference {rel:.3g}; {of_max:.3g} of the largest value")
     print(f"{len(a.files) - differ} of {len(a.files)} arrays bit for bit")
     return differ
 

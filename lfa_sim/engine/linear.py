@@ -66,19 +66,26 @@ ENGINE = {E_FNMEAS: 1e-6, E_CMD: 1e-8, E_EXT: 1e-8, E_DL: 1e-8, E_DN: 1e-8}
 
 def carried(instrument: Instrument, *, ideal: bool = False, plant: bool = False) -> tuple[Part, ...]:
     """The state the one-period map carries from one sample to the next, from the components'
-    declarations (``period_map``, :class:`~lfa_sim.instrument.component.Carried`) in the order
-    of ``instrument``'s fields: the contact's, each component's, the engine's. ``ideal``: the
+    declarations (``period_map``, :class:`~lfa_sim.instrument.component.Carried`): the
+    contact's, each component's (those an ideal loop freezes first, then the others, each in the
+    order of ``instrument``'s fields), the engine's. ``ideal``: the
     loop holds F_n exactly (what it freezes is left out, and the command and the extension with
     it); ``plant``: the normal-force loop's plant, the controller's state left out and the
     command an input. The stage's absolute position is not carried: nothing in sliding depends
     on it."""
     parts = [CONTACT]
+    declared = []
     for f in fields(instrument):
         decl = getattr(type(getattr(instrument, f.name)), "period_map", None)
         if decl is None or (ideal and decl.frozen_when_ideal) or (plant and decl.controller):
             continue
+        declared.append((f.name, decl))
+    # the actuators (what an ideal loop freezes: the piezo, the controller) first, then the rest,
+    # each in the instrument's order: the vector of the releases before the declarations
+    declared.sort(key=lambda nd: not nd[1].frozen_when_ideal)
+    for name, decl in declared:
         parts.append(
-            Part(decl.state or f.name, tuple(decl.indices()), decl.scales, f.name, decl.controller_input)
+            Part(decl.state or name, tuple(decl.indices()), decl.scales, name, decl.controller_input)
         )
     drop = {E_CMD, E_EXT} if ideal else {E_CMD} if plant else set()
     es = [i for i in ENGINE if i not in drop]

@@ -31,18 +31,17 @@ from .kernels import (
 from .tableaus import DOPRI_A, DOPRI_E, DOPRI_P
 from .toolbox import (
     CARRY_MODE,
-    MAX_STEPS,
     NOT_FINITE,
     OK,
     S_EVENTS,
     S_REJECTED,
     S_RHS,
     S_STEPS,
-    STEP_TOO_SMALL,
     SWITCHED,
     Result,
     error_norm,
     grid_end,
+    step_guard,
 )
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -255,16 +254,9 @@ def dopri_integrate(
     status = OK
     k_pend = -1  # the first sample of short steps whose speeds are still to be solved for
     while t < t1:
-        if steps >= max_steps:
-            status = MAX_STEPS
+        status, h, last = step_guard(t, t1, h, steps, max_steps)
+        if status != OK:
             break
-        if h <= 1e-14 * max(abs(t), 1e-30):
-            status = STEP_TOO_SMALL
-            break
-        last = False
-        if t + 1.01 * h >= t1:
-            h = t1 - t
-            last = True
         _step(mode, t, y, f0, h, p, K, ynew, u)
         stats[S_RHS] += 6
         steps += 1

@@ -52,6 +52,7 @@ from .toolbox import (
     grid_start,
     lu_factor,
     lu_solve,
+    step_guard,
 )
 
 NEWTON_MAXITER = 10
@@ -224,14 +225,9 @@ def radau_integrate(
     faccon = 1.0  # theta / (1 - theta) of the last Newton iteration, carried across steps
     steps = 0
     while t < t1:
-        if steps >= max_steps:
-            return Result(MAX_STEPS, h, k_out, t)
-        if h <= 1e-14 * max(abs(t), 1e-30):
-            return Result(STEP_TOO_SMALL, h, k_out, t)
-        last = False
-        if t + 1.01 * h >= t1:
-            h = t1 - t
-            last = True
+        status, h, last = step_guard(t, t1, h, steps, max_steps)
+        if status != OK:
+            return Result(status, h, k_out, t)
         jac_of(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
         # the two Newton matrices (physical block only): mu/h I - J and (alpha + i beta)/h I - J

@@ -17,7 +17,6 @@ from numba import njit
 from .kernels import jac, rhs
 from .tableaus import RODAS_A, RODAS_ALPHA, RODAS_C, RODAS_GAMMA
 from .toolbox import (
-    MAX_STEPS,
     NOT_FINITE,
     OK,
     S_JAC,
@@ -25,13 +24,13 @@ from .toolbox import (
     S_RHS,
     S_STEPS,
     SINGULAR,
-    STEP_TOO_SMALL,
     Result,
     error_norm,
     grid_end,
     grid_start,
     lu_factor,
     lu_solve,
+    step_guard,
 )
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -76,14 +75,9 @@ def rodas_integrate(
     steps = 0
     reject_run = 0
     while t < t1:
-        if steps >= max_steps:
-            return Result(MAX_STEPS, h, k_out, t)
-        if h <= 1e-14 * max(abs(t), 1e-30):
-            return Result(STEP_TOO_SMALL, h, k_out, t)
-        last = False
-        if t + 1.01 * h >= t1:
-            h = t1 - t
-            last = True
+        status, h, last = step_guard(t, t1, h, steps, max_steps)
+        if status != OK:
+            return Result(status, h, k_out, t)
         jac(tier, 2, t, y, p, J)
         stats[S_JAC] += 1
         g = 1.0 / (RODAS_GAMMA * h)

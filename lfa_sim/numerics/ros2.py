@@ -32,7 +32,6 @@ from ..physics.systems import sprung_forces
 from .kernels import RS_SPRUNG, SPRUNG, jac, rhs, sprung_ft
 from .tableaus import ROS2_GAMMA
 from .toolbox import (
-    MAX_STEPS,
     NOT_FINITE,
     OK,
     S_JAC,
@@ -40,11 +39,11 @@ from .toolbox import (
     S_RHS,
     S_STEPS,
     SINGULAR,
-    STEP_TOO_SMALL,
     Result,
     error_norm,
     lu_factor,
     lu_solve,
+    step_guard,
 )
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
@@ -116,14 +115,9 @@ def ros2_integrate(
     steps = 0
     g = ROS2_GAMMA
     while t < t1:
-        if steps >= max_steps:
-            return Result(MAX_STEPS, h, k_out, t)
-        if h <= 1e-14 * max(abs(t), 1e-30):
-            return Result(STEP_TOO_SMALL, h, k_out, t)
-        last = False
-        if t + 1.01 * h >= t1:
-            h = t1 - t
-            last = True
+        status, h, last = step_guard(t, t1, h, steps, max_steps)
+        if status != OK:
+            return Result(status, h, k_out, t)
         _time_derivative(tier, t, y, p, f0, ft)
         gh = g * h
         if jstate[J_AGE] >= JAC_REUSE or jstate[J_H] != h:

@@ -22,7 +22,6 @@ from .kernels import drive_power, sprung_f, sprung_ft, sprung_jacobian_augmented
 from .ros2 import JAC_REUSE
 from .tableaus import ROS2_GAMMA
 from .toolbox import (
-    MAX_STEPS,
     NOT_FINITE,
     OK,
     S_JAC,
@@ -30,8 +29,8 @@ from .toolbox import (
     S_RHS,
     S_STEPS,
     SINGULAR,
-    STEP_TOO_SMALL,
     Result,
+    step_guard,
 )
 
 jit_inline = njit(nogil=True, error_model="numpy", inline="always")
@@ -160,16 +159,10 @@ def sprung_ros2(
     a2 = atol[2]
     steps = 0
     while t < t1:
-        if steps >= max_steps:
+        status, h, last = step_guard(t, t1, h, steps, max_steps)
+        if status != OK:
             y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
-            return Result(MAX_STEPS, h, k_out, t)
-        if h <= 1e-14 * max(abs(t), 1e-30):
-            y[0], y[1], y[2], y[3], y[4] = x1, x2, z, qw, qd
-            return Result(STEP_TOO_SMALL, h, k_out, t)
-        last = False
-        if t + 1.01 * h >= t1:
-            h = t1 - t
-            last = True
+            return Result(status, h, k_out, t)
         gh = g * h
         if wc[WC_AGE] >= JAC_REUSE or abs(wc[WC_H] - h) > H_SAME * h:
             if wc[WC_AGE] >= JAC_REUSE or wc[WC_H] < 0.0:

@@ -13,6 +13,8 @@ from collections import namedtuple
 from numba import njit
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
+#: inlined into its compiled callers (numba's IR inlining): the steppers' common pieces
+jit_inline = njit(nogil=True, error_model="numpy", inline="always")
 
 OK = 0
 MAX_STEPS = 1
@@ -41,6 +43,24 @@ S_RHS = 2
 S_JAC = 3  # Jacobians evaluated (the implicit methods)
 S_EVENTS = 3  # events located (DOPRI5 with the Bingham law: the same slot)
 N_STATS = 4
+
+
+#: the smallest step relative to the time (below it the step is lost in round-off)
+H_FLOOR = 1e-14
+
+
+@jit_inline
+def step_guard(t, t1, h, steps, max_steps):
+    """Every stepper's prologue to a step from ``t`` towards ``t1``: ``(status, h, last)``,
+    the status MAX_STEPS or STEP_TOO_SMALL when the step cannot be taken, else OK with the step
+    stretched to end on ``t1`` when it would come within 1% of it (``last``)."""
+    if steps >= max_steps:
+        return MAX_STEPS, h, False
+    if h <= H_FLOOR * max(abs(t), 1e-30):
+        return STEP_TOO_SMALL, h, False
+    if t + 1.01 * h >= t1:
+        return OK, t1 - t, True
+    return OK, h, False
 
 
 @jit

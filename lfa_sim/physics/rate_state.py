@@ -62,6 +62,8 @@ from .parameters import (
 AGING = 2
 SLIP = 3
 CODES = {"aging": AGING, "slip": SLIP}
+#: the classical laws: one linearisation about steady sliding, and a closed-form k_c
+CLASSICAL = ("aging", "slip")
 assert set(CODES) == set(RATE_STATE_LAWS)
 
 LN2 = math.log(2.0)
@@ -275,12 +277,13 @@ def steady_state(params, speed):
 def critical_stiffness(params, normal_force):
     """``k_c`` (N/m) of the spring-slider without inertia: steady sliding is stable above it.
 
-    One state variable: ``F_n (b - a) / D_c`` (0 where ``b <= a``: always stable), for either
-    evolution law (they agree to first order about steady sliding).  Two: the root in ``k`` of
-    the Hurwitz condition of the linearised system (:func:`linear_matrix`), found by bisection.
+    One state variable of a classical law: ``F_n (b - a) / D_c`` (0 where ``b <= a``: always
+    stable), for either (they agree to first order about steady sliding).  Two, or another
+    evolution law: the root in ``k`` of the Hurwitz condition of the linearised system
+    (:func:`linear_matrix`, from the law's own partials), found by bisection.
     """
     fn = float(normal_force)
-    if params.b2 == 0.0:
+    if params.b2 == 0.0 and params.law in CLASSICAL:
         return max(fn * (params.b - params.a) / params.d_c, 0.0)
 
     # the margin falls with k; bracket its zero between 0 and a stiffness where it is stable
@@ -302,27 +305,52 @@ def critical_stiffness(params, normal_force):
     return hi
 
 
+def _log_partials(v, dc, code):
+    """``(d ln theta'/d ln v, d ln theta'/d ln theta)`` (1/s) of an evolution law at steady
+    sliding at ``v``, ``theta_ss = dc / v``: from the kernel's partials."""
+    th = dc / v
+    _, d_v, d_th = evolution(v, th, dc, code)
+    return d_v * v / th, d_th
+
+
 def linear_matrix(params, normal_force, stiffness, speed, mass=0.0):
     """The Jacobian of the spring-slider about steady sliding at ``speed`` (m/s).
 
     Variables ``(mu, ln theta1, ln theta2)`` without inertia (``mass = 0``), and
-    ``(ln v, mu_spring, ln theta1, ln theta2)`` with it; eigenvalues in 1/s.  Both evolution
-    laws linearise to ``d ln theta / dt = -(v / D_c) (ln v - ln v_ss + ln theta - ln theta_ss)``.
+    ``(ln v, mu_spring, ln theta1, ln theta2)`` with it; eigenvalues in 1/s.  Both classical
+    laws linearise to ``d ln theta / dt = -(v / D_c) (ln v - ln v_ss + ln theta - ln theta_ss)``;
+    another evolution law by its kernel's partials at ``theta_ss = D_c / v``.
     """
     v = float(speed)
     a, b, b2 = params.a, params.b, params.b2
     kf = stiffness / normal_force  # 1/m
-    e1 = v / params.d_c
-    e2 = v / params.d_c2
+    if params.law in CLASSICAL:
+        # both linearise to d ln theta / dt = -(v / D_c) (d ln v + d ln theta)
+        e1 = v / params.d_c
+        e2 = v / params.d_c2
+        c1v, c1t, c2v, c2t = -e1, -e1, -e2, -e2
+    else:
+        # the law's own partials at steady state (theta_ss = D_c / v): d ln theta'/d ln v and
+        # d ln theta'/d ln theta
+        code = CODES[params.law]
+        (c1v, c1t), (c2v, c2t) = (_log_partials(v, dc, code) for dc in (params.d_c, params.d_c2))
     if mass == 0.0:
         # mu' = kf (v_s - v), v = v_ss exp((mu - mu_ss - b dth1 - b2 dth2) / a)
         # d mu'/d mu = -kf v / a; d mu'/d lth_i = kf v b_i / a
-        # d lth_i'/d mu = -e_i / a; d lth_i'/d lth_j = -e_i (delta_ij - b_j / a)
+        # d lth_i'/d mu = c_iv / a; d lth_i'/d lth_j = c_it delta_ij - c_iv b_j / a
+        if params.law in CLASSICAL:
+            return np.array(
+                [
+                    [-kf * v / a, kf * v * b / a, kf * v * b2 / a],
+                    [-e1 / a, -e1 * (1.0 - b / a), e1 * b2 / a],
+                    [-e2 / a, e2 * b / a, -e2 * (1.0 - b2 / a)],
+                ]
+            )
         return np.array(
             [
                 [-kf * v / a, kf * v * b / a, kf * v * b2 / a],
-                [-e1 / a, -e1 * (1.0 - b / a), e1 * b2 / a],
-                [-e2 / a, e2 * b / a, -e2 * (1.0 - b2 / a)],
+                [c1v / a, c1t - c1v * b / a, -c1v * b2 / a],
+                [c2v / a, -c2v * b / a, c2t - c2v * b2 / a],
             ]
         )
     # m v' = k (x_lp - x) - F_n mu(v, theta): about steady state, with s = k (x_lp - x) / F_n,
@@ -333,8 +361,8 @@ def linear_matrix(params, normal_force, stiffness, speed, mass=0.0):
         [
             [-g * a, g, -g * b, -g * b2],
             [-kf * v, 0.0, 0.0, 0.0],
-            [-e1, 0.0, -e1, 0.0],
-            [-e2, 0.0, 0.0, -e2],
+            [c1v, 0.0, c1t, 0.0],
+            [c2v, 0.0, 0.0, c2t],
         ]
     )
 
