@@ -41,7 +41,10 @@ import numpy as np
 import zmq
 from lfa_protocol import LFAError
 
-__all__ = ["LFA", "LFAError", "NoServer", "LeaseLost", "SessionChanged", "InstrumentFault", "StateChanged"]
+__all__ = [
+    "LFA", "LFAError", "NoServer", "LeaseLost", "SessionChanged", "InstrumentFault", "StateChanged",
+    "curve_keys", "secure",
+]  # fmt: skip
 
 MAX_AHEAD = 3600.0  # s of instrument time an acquisition's start may lie ahead
 WAIT_CHECK = 5.0  # s of a wait_until between two checks that the instrument is there and the same
@@ -84,6 +87,32 @@ class StateChanged(LFAError):
         super().__init__("IsBusy", text)
 
 
+def curve_keys(server_public_key: str | None, client_key: str | None) -> tuple | None:
+    """CurveZMQ's keys from the server's public ``NAME.key`` file and this client's
+    ``NAME.key_secret``: ``(server public, public, secret)``, or None without either."""
+    if not (server_public_key or client_key):
+        return None
+    from zmq.auth import load_certificate
+
+    if not (server_public_key and client_key):
+        raise LFAError("WrongType", "CurveZMQ needs both server_public_key and client_key", "client_key")
+    try:
+        server_public, _ = load_certificate(server_public_key)
+        public, secret = load_certificate(client_key)
+    except (OSError, ValueError) as exc:
+        raise LFAError("WrongType", f"a CurveZMQ key file cannot be read: {exc}", "client_key") from None
+    if not secret:
+        raise LFAError("WrongType", f"{client_key}: not a secret key file (NAME.key_secret)", "client_key")
+    return server_public, public, secret
+
+
+def secure(sock, curve: tuple | None):
+    """``sock`` with CurveZMQ's client keys set (``curve`` from :func:`curve_keys`), if any."""
+    if curve:
+        sock.curve_serverkey, sock.curve_publickey, sock.curve_secretkey = curve
+    return sock
+
+
 class LFA:
     """A connection to one instrument at ``endpoint`` (its command socket)."""
 
@@ -117,21 +146,7 @@ class LFA:
         self.endpoint = endpoint
         self.timeout = float(timeout)
         self.retries = max(0, int(retries))
-        self._curve = None
-        if server_public_key or client_key:
-            from zmq.auth import load_certificate
-
-            if not (server_public_key and client_key):
-                raise LFAError(
-                    "WrongType", "CurveZMQ needs both server_public_key and client_key", "client_key"
-                )
-            server_public, _ = load_certificate(server_public_key)
-            public, secret = load_certificate(client_key)
-            if not secret:
-                raise LFAError(
-                    "WrongType", f"{client_key}: not a secret key file (NAME.key_secret)", "client_key"
-                )
-            self._curve = (server_public, public, secret)
+        self._curve = curve_keys(server_public_key, client_key)
         self._ctx: zmq.Context = zmq.Context.instance()
         self._closed = False
         self._sock = self._connect()
@@ -145,9 +160,7 @@ class LFA:
         self._stop_heartbeat = threading.Event()
 
     def _secure(self, s):
-        if self._curve:
-            s.curve_serverkey, s.curve_publickey, s.curve_secretkey = self._curve
-        return s
+        return secure(s, self._curve)
 
     def _connect(self):
         s = self._secure(self._ctx.socket(zmq.DEALER))

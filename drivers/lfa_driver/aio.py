@@ -24,14 +24,25 @@ import zmq
 import zmq.asyncio
 from lfa_protocol import LFAError
 
-from . import ENDPOINT, WAIT_CHECK, InstrumentFault, LeaseLost, NoServer, SessionChanged, StateChanged
+from . import (
+    ENDPOINT,
+    WAIT_CHECK,
+    InstrumentFault,
+    LeaseLost,
+    NoServer,
+    SessionChanged,
+    StateChanged,
+    curve_keys,
+    secure,
+)
 
 
 class AsyncLFA:
     """An instrument at ``endpoint``; the arguments are those of :class:`lfa_driver.LFA`."""
 
     def __init__(self, endpoint: str = "tcp://127.0.0.1:5555", timeout: float = 2.0, retries: int = 3,
-                 protocol: str = P.VERSION):  # fmt: skip
+                 protocol: str = P.VERSION, server_public_key: str | None = None,
+                 client_key: str | None = None):  # fmt: skip
         if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
             raise LFAError("WrongType", f"endpoint {endpoint!r}: expected tcp://HOST:PORT", "endpoint")
         if protocol not in P.VERSIONS:
@@ -42,6 +53,7 @@ class AsyncLFA:
             int(retries),
             protocol,
         )
+        self._curve = curve_keys(server_public_key, client_key)
         self._ctx = zmq.asyncio.Context.instance()
         self._sock: zmq.asyncio.Socket | None = None
         self._reader: asyncio.Task | None = None
@@ -58,7 +70,7 @@ class AsyncLFA:
     async def connect(self):
         if self._sock is not None:
             return self
-        s = self._ctx.socket(zmq.DEALER)
+        s = secure(self._ctx.socket(zmq.DEALER), self._curve)
         s.setsockopt(zmq.LINGER, 100)
         s.setsockopt(zmq.IMMEDIATE, 1)
         s.setsockopt(zmq.MAXMSGSIZE, P.MAX_BLOCK + 4096)
@@ -128,7 +140,11 @@ class AsyncLFA:
             if sock is None:
                 raise LFAError("HardwareError", "the driver was closed while the request waited", "op")
             try:
-                await sock.send(frame)
+                try:
+                    # not sent while no connection is up (ZeroMQ's IMMEDIATE): within the deadline
+                    await asyncio.wait_for(sock.send(frame), max(1e-3, deadline - loop.time()))
+                except TimeoutError:
+                    break
                 msg = await asyncio.wait_for(fut, min(interval, max(0.0, deadline - loop.time())))
             except TimeoutError:
                 continue
@@ -147,7 +163,11 @@ class AsyncLFA:
             if "t" in msg:
                 self.stamps = (msg["t"], msg.get("wall"))
             return msg.get("value")
-        raise NoServer(f"no server answering at {self.endpoint} within {limit:g} s to {op}")
+        hint = " (or its CurveZMQ keys do not match ours)" if self._curve else ""
+        raise NoServer(
+            f"no server answering at {self.endpoint} within {limit:g} s to {op}{hint}: is `lfa-sim serve` "
+            "running there? (a server that refused the connection says why in its log)"
+        )
 
     async def identify(self):
         return await self.request("identify")
@@ -312,7 +332,7 @@ class AsyncLFA:
         need = int(round(seconds * rate))
         if need < 1:
             raise LFAError("RangeError", f"seconds = {seconds!r}: at least one sample", "seconds")
-        sub = self._ctx.socket(zmq.SUB)
+        sub = secure(self._ctx.socket(zmq.SUB), self._curve)
         sub.setsockopt(zmq.LINGER, 0)
         sub.setsockopt(zmq.RCVHWM, 100_000)
         sub.setsockopt(zmq.SUBSCRIBE, P.TOPIC_DATA)

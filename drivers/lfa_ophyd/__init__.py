@@ -90,9 +90,10 @@ class _Link:
     """One instrument connection shared by a device's signals: the driver, its description, one
     task that hands 1.1 events to the signals subscribed to them, and the control lease."""
 
-    def __init__(self, address: str):
+    def __init__(self, address: str, server_public_key: str | None = None, client_key: str | None = None):
         self.address = address
         self.endpoint = address if address.startswith("tcp://") else f"tcp://{address}"
+        self.keys = (server_public_key, client_key)  # CurveZMQ's files, if any
         self.lfa: AsyncLFA | None = None
         self.description: dict = {}
         self.info: dict = {}
@@ -112,7 +113,11 @@ class _Link:
             self._control_lock = asyncio.Lock()
         async with self._lock:
             if self.lfa is None:
-                lfa = AsyncLFA(self.endpoint, timeout=max(2.0, float(timeout)))
+                server_public_key, client_key = self.keys
+                lfa = AsyncLFA(
+                    self.endpoint, timeout=max(2.0, float(timeout)),
+                    server_public_key=server_public_key, client_key=client_key,
+                )  # fmt: skip
                 await lfa.connect()
                 self.info = await lfa.identify()
                 self.description = await lfa.describe()
@@ -480,10 +485,15 @@ class LFATrace(StandardReadable, Flyable, WritesStreamAssets):
 
 
 class LFADevice(StandardReadable, Triggerable, Stageable):
-    """A lateral force apparatus at ``address`` (``HOST:PORT`` or ``tcp://HOST:PORT``)."""
+    """A lateral force apparatus at ``address`` (``HOST:PORT`` or ``tcp://HOST:PORT``);
+    ``server_public_key`` and ``client_key`` (CurveZMQ's files, as for :class:`lfa_driver.LFA`)
+    for an instrument on a non-loopback address."""
 
-    def __init__(self, address: str = "127.0.0.1:5555", name: str = ""):
-        self._link = _Link(address)
+    def __init__(
+        self, address: str = "127.0.0.1:5555", name: str = "", *,
+        server_public_key: str | None = None, client_key: str | None = None,
+    ):  # fmt: skip
+        self._link = _Link(address, server_public_key, client_key)
         self.trace = LFATrace(self._link)
         self.retract = Command(self._link, "retract")
         self.stop_stage = Command(self._link, "stop")

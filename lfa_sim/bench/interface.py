@@ -20,7 +20,7 @@ def interface(seconds=600.0, scene_name="fig6", progress=print):
     import subprocess
     import sys
 
-    from lfa_driver import LFA
+    from lfa_driver import LFA, LFAError
 
     from .machine import free_port
 
@@ -36,7 +36,7 @@ def interface(seconds=600.0, scene_name="fig6", progress=print):
                 with LFA(endpoint, timeout=1.0, retries=0) as lfa:
                     info = lfa.identify()
                 break
-            except Exception:
+            except LFAError:  # not serving yet (NoServer is one)
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.2)

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from ..errors import SolverError
 from ..numerics.reference import radau_reference
 from ..physics import material, stability
 from ..physics.parameters import Parameters, kernel_vector
@@ -176,7 +177,7 @@ def _lfa_sim_runs(sc, ref, tols, reps, progress):
                 sec, tr = _median_time(
                     lambda model=model, tol=tol: simulate(p, fn, vs, dur, model=model, rtol=tol, y0=y0), reps
                 )
-            except Exception as exc:  # a failure at a loose tolerance is a data point, not a crash
+            except (SolverError, FloatingPointError) as exc:  # a failure at a loose tolerance: a data point
                 progress(f"  lfa-sim {model} rtol {tol:g}: failed ({exc})")
                 continue
             out.append((f"lfa-sim {model}", tol, error_of(tr.lateral_force, tr.penetration_depth, ref), sec))

@@ -22,8 +22,6 @@ bounded ring for ``fetch``.  Tests drive this object without any socket.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import math
 import os
 import secrets
@@ -49,7 +47,6 @@ from .ring import Ring
 from .tables import (
     COMMANDS,
     F_N_LIMIT,
-    MAX_WAIT,
     PARAMETERS,
     PUBLISHED,
     RECORD_NAME,
@@ -59,10 +56,10 @@ from .tables import (
     SCENE_NAME,
     STATES,
     TARE_BLOCKS,
-    WAITS_PER_PEER,
     checked,
     next_step,
 )
+from .waits import Waits
 
 
 class Device:
@@ -86,10 +83,7 @@ class Device:
         self.time_scale = 1.0  # instrument seconds per wall second; inf: as fast as it runs
         self.recording: dict | None = None  # the server's recording: file, entry, error
         self.recorder_control = None  # the server's hook for do record / stop_recording
-        self._waits: dict = {}  # peer -> {request id: version}: the waits pending
-        self._due: list = []  # a heap of (target time, order, peer, id, session, version)
-        self._wait_order = itertools.count()
-        self._ended: list = []  # (peer, id, version) of waits whose session ended
+        self.waits = Waits()  # the wait_until pending
         self._load(scenes.load(scene))
         self.now = now
 
@@ -105,8 +99,7 @@ class Device:
         self.rate = self.engine.sample_rate
         self.block_samples = max(1, int(round(self.block_seconds * self.rate)))
         self.session = secrets.token_hex(8)  # a new scene or a reset is a new session: seq restarts
-        self._ended += [(peer, rid, v) for peer, mine in self._waits.items() for rid, v in mine.items()]
-        self._waits, self._due = {}, []
+        self.waits.end_session()
         self.seq = 0
         self.ring = Ring()
         self.fault = ""
@@ -230,49 +223,17 @@ class Device:
             )
         if self.engine.time >= t:
             return {"t": self.engine.time}
-        mine = self._waits.get(peer, {})
-        if rid in mine:
-            return None
-        if len(mine) >= WAITS_PER_PEER:
-            raise LFAError(
-                "IsBusy",
-                f"this client has {len(mine)} waits pending already (at most {WAITS_PER_PEER})",
-                "value",
-            )
-        if t > self.engine.time + MAX_WAIT:
-            raise LFAError(
-                "RangeError", f"value = {t!r}: at most {MAX_WAIT:g} s of instrument time ahead", "value"
-            )
-        mine[rid] = v
-        self._waits[peer] = mine
-        heapq.heappush(self._due, (float(t), next(self._wait_order), peer, rid, self.session, v))
+        self.waits.add(peer, rid, t, self.engine.time, v)
         return None
 
     def forget_waits(self, peer) -> None:
-        """A client went away: its pending waits are dropped (their replies would go nowhere);
-        the heap of due times is rebuilt when most of it is such dropped waits."""
-        if self._waits.pop(peer, None) is None:
-            return
-        live = sum(len(m) for m in self._waits.values())
-        if len(self._due) > 2 * live + 1024:
-            self._due = [w for w in self._due if w[3] in self._waits.get(w[2], ())]
-            heapq.heapify(self._due)
+        """A client went away: its pending waits are dropped."""
+        self.waits.forget(peer)
 
     def due_waits(self):
         """``(peer, id, version, value, error)`` of the waits over: their time reached, or their
         session ended (an error then)."""
-        out = [(peer, rid, v, None, LFAError("SessionChanged", "the session changed while waiting", "value"))
-               for peer, rid, v in self._ended]  # fmt: skip
-        self._ended = []
-        while self._due and self._due[0][0] <= self.engine.time:
-            _, _, peer, rid, _session, v = heapq.heappop(self._due)
-            mine = self._waits.get(peer)
-            if mine is None or mine.pop(rid, None) is None:
-                continue  # its client went away
-            if not mine:
-                del self._waits[peer]
-            out.append((peer, rid, v, {"t": self.engine.time}, None))
-        return out
+        return self.waits.due(self.engine.time)
 
     def read(self, name: str):
         par = PARAMETERS.get(name)

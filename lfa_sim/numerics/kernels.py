@@ -13,6 +13,7 @@ measures the integration error on every run.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, types
@@ -58,9 +59,51 @@ SPRUNG = 3  # the reduced tier loaded through the leaf springs (the instrument's
 RS_QUASISTATIC = 4
 RS_INERTIAL = 5
 RS_SPRUNG = 6
-TIER_CODES = {"full": FULL, "reduced": REDUCED, "quasistatic": QUASISTATIC, "sprung": SPRUNG}
-RATE_STATE_TIERS = {"quasistatic": RS_QUASISTATIC, "inertial": RS_INERTIAL, "sprung": RS_SPRUNG}
-SIZE = (4, 3, 2, 3, 3, 4, 3)
+
+
+@dataclass(frozen=True)
+class Tier:
+    """One tier of the contact's model: its name (as ``simulate --model`` and ``explain`` say
+    it), its code (what :func:`rhs` and :func:`jac` dispatch on), the columns of its state
+    (SI: ``x1`` the spring's extension, m; ``x2`` the tip's speed relative to the stage, m/s;
+    ``z`` the depth, m; ``zd`` its rate, m/s; ``theta1``, ``theta2`` the state variables, s)
+    and its family (the ploughing film's, or rate-and-state)."""
+
+    name: str
+    code: int
+    columns: tuple[str, ...]
+    rate_state: bool = False
+
+    @property
+    def size(self) -> int:
+        return len(self.columns)
+
+
+#: every tier, declared once: the codes, the sizes and the dicts below come from here
+TIERS = (
+    Tier("full", FULL, ("x1", "x2", "z", "zd")),
+    Tier("reduced", REDUCED, ("x1", "x2", "z")),
+    Tier("quasistatic", QUASISTATIC, ("x1", "z")),
+    Tier("sprung", SPRUNG, ("x1", "x2", "z")),
+    Tier("quasistatic", RS_QUASISTATIC, ("x1", "theta1", "theta2"), rate_state=True),
+    Tier("inertial", RS_INERTIAL, ("x1", "x2", "theta1", "theta2"), rate_state=True),
+    Tier("sprung", RS_SPRUNG, ("x1", "theta1", "theta2"), rate_state=True),
+)
+assert [t.code for t in TIERS] == list(range(len(TIERS))), "a tier's code is its place in TIERS"
+TIER_CODES = {t.name: t.code for t in TIERS if not t.rate_state}
+RATE_STATE_TIERS = {t.name: t.code for t in TIERS if t.rate_state}
+SIZE = tuple(t.size for t in TIERS)
+
+
+def column(code: int, name: str) -> int:
+    """Where the tier ``code`` keeps the column ``name`` of its state (KeyError if it has none):
+    column 2 is the depth of a ploughing tier and the second state variable of a rate-and-state
+    one."""
+    cols = TIERS[code].columns
+    if name not in cols:
+        raise KeyError(f"the {TIERS[code].name} tier has no column {name!r}: it has {', '.join(cols)}")
+    return cols.index(name)
+
 
 # Modes of the quasistatic tier with the Bingham law (events switch them).
 MODE_AUTO = 2  # speed from the law's inverse, whatever it is

@@ -106,6 +106,20 @@ def test_the_driver_says_no_server_within_its_timeout():
     assert time.monotonic() - t0 < 10 and "no server answering at" in str(err.value)
 
 
+def test_the_asyncio_driver_says_no_server_too_and_does_not_hang():
+    # a request that cannot be sent (no connection is up) is not waited for beyond the deadline
+    import asyncio
+
+    from lfa_driver.aio import AsyncLFA
+
+    async def ask():
+        async with AsyncLFA(f"tcp://127.0.0.1:{free_ports(1)[0]}", timeout=1.0) as lfa:
+            return await lfa.identify()
+
+    with pytest.raises(NoServer, match="no server answering at"):
+        asyncio.run(asyncio.wait_for(ask(), 120.0))  # far past the 1 s deadline: a hang fails here
+
+
 def test_keys_against_a_server_without_them_fail_within_the_timeout(server_factory, tmp_path):
     srv = server_factory(speed="realtime").wait_ready()
     for name in ("server", "alice"):

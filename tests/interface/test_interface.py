@@ -261,6 +261,22 @@ def test_non_loopback_binds_need_curve_and_admit_only_listed_clients(server_fact
         with pytest.raises(LFAError):
             mallory.identify()
 
+    # the asyncio driver (and the ophyd-async device over it) speaks CurveZMQ too, on both sockets
+    import asyncio
+
+    from lfa_driver.aio import AsyncLFA
+
+    async def remote(client_key):
+        async with AsyncLFA(srv.endpoint, timeout=1.0, retries=0, server_public_key=str(keys / "server.key"),
+                            client_key=client_key) as lfa:  # fmt: skip
+            await lfa.identify()
+            return await lfa.acquire(0.2, allow_state_change=True)
+
+    d = asyncio.run(remote(str(keys / "alice.key_secret")))
+    assert d["normal_force"].size == 2000
+    with pytest.raises(LFAError):
+        asyncio.run(remote(str(keys / "mallory.key_secret")))
+
 
 def test_missed_blocks_show_in_the_sequence_and_can_be_fetched(server_factory):
     srv = server_factory(speed="20").wait_ready()  # 200 blocks a second
