@@ -6,7 +6,9 @@
 * :mod:`.facade`: :class:`Engine`, the only code that touches the arrays;
 * :mod:`.contact_point`: the depth's zero found at every approach from the measured signals;
 * :mod:`.linear`: the tick loop's one-period map linearised about steady sliding (the
-  instrument's own stability, ``lfa-sim loop``).
+  instrument's own stability), carrying what the components declare;
+* :mod:`.loop`: the normal-force loop from it: margins, noise, step (``lfa-sim loop``);
+* :mod:`.calibration`: the calibration against a rigid reference sample.
 
 With an ideal loop the contact runs the reduced tier (F_n held exactly) and
 the piezo follows it without dynamics: that is the paper's Eq. (26).  Out of

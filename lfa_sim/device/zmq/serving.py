@@ -36,7 +36,6 @@ import signal
 import sys
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
 
 import lfa_protocol as P
 import zmq
@@ -60,6 +59,7 @@ from .admission import (
     make_keys,
     tcp_host_port,
 )
+from .options import ServeOptions
 from .recorder import Recording
 
 THROTTLE_SLICE = 0.001  # s
@@ -71,28 +71,6 @@ _WAITING = object()  # a wait_until answered later
 RATE_LIMITED = LFAError(
     "IsBusy", "too many requests: this client is over its share of the instrument", "rate"
 )
-
-
-@dataclass(frozen=True)
-class ServeOptions:
-    """How ``lfa-sim serve`` serves: endpoints, pacing, the lease, keys, recording."""
-
-    scene: str = "table1"
-    bind: str = "tcp://127.0.0.1:5555"
-    data_bind: str | None = None  # default: the command port + 1
-    speed: float = 1.0  # instrument seconds per wall second; inf: as fast as it runs
-    lease_time: float = 2.0  # s
-    block_seconds: float = 0.1  # s of instrument time per published block
-    server_key: str | None = None  # CurveZMQ: the server's NAME.key_secret
-    client_keys: str | None = None  # CurveZMQ: the folder of admitted public keys
-    record: str | None = None  # an HDF5 file to record every block into
-    overwrite: bool = False  # replace an existing recording file
-    secop: str | None = None  # HOST:PORT of a SECoP node beside lfa-zmq (loopback only)
-    secop_idle: float = 60.0  # s: a SECoP connection that sends nothing and reads no updates is closed
-    data_dir: str = "."  # where do record writes NAME.h5
-    scene_dirs: tuple = ()  # folders of scenes sim.load_scene may name
-    verbose: bool = False  # log requests and state changes on stderr
-    log: object = field(default=None, compare=False)  # where lines go (default: stderr)
 
 
 class Server(Admission, Recording):
