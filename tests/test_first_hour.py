@@ -4,6 +4,7 @@ work, bounded durations with one-line errors, the first compile announced, the p
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 import tomllib
@@ -209,8 +210,16 @@ def test_no_second_process_where_it_would_not_help(tmp_path, monkeypatch):
 
 def test_the_project_is_whole_in_itself():
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
-    assert "## Unreleased" in (ROOT / "CHANGELOG.md").read_text()
-    for doc in [ROOT / "README.md", *ROOT.glob("docs/*.md"), *ROOT.glob("protocols/*.md")]:
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    # Keep a Changelog: an Unreleased section, then each version with its date, newest first
+    assert "## [Unreleased]" in changelog
+    versions = re.findall(r"^## \[(\d+\.\d+\.\d+)\] - \d{4}-\d{2}-\d{2}$", changelog, re.M)
+    assert versions and versions == sorted(
+        versions, key=lambda v: tuple(map(int, v.split("."))), reverse=True
+    )
+    sections = set(re.findall(r"^### (.+)$", changelog, re.M))
+    assert sections <= {"Added", "Changed", "Deprecated", "Removed", "Fixed", "Security"}, sections
+    for doc in [ROOT / "README.md", *ROOT.glob("docs/**/*.md"), *ROOT.glob("protocols/*.md")]:
         assert "../shared" not in doc.read_text(), doc
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert not any(d.startswith("silx") for d in extras["test"])

@@ -1,4 +1,4 @@
-"""docs/EXTENDING.md followed on a copy of the package: a toy friction law (3 files, the scene
+"""docs/how-to/extending.md followed on a copy of the package: a toy friction law (3 files, the scene
 listing the paper's table included), a new evolution law of the rate-and-state family (2 files)
 and a toy instrument component with a state on the loop's path (3 files), each then working end
 to end with nothing else changed: through the tick loop at steady sliding, against closed forms

@@ -1,4 +1,4 @@
-"""docs/EXTENDING.md's instrument component, followed on a copy of the package (see
+"""docs/how-to/extending.md's instrument component, followed on a copy of the package (see
 tests/test_recipes.py): a low-pass on the measured normal force, on the loop's path."""
 
 import pytest

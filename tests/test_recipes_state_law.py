@@ -1,4 +1,4 @@
-"""docs/EXTENDING.md's new evolution law of the rate-and-state family, followed on a copy of
+"""docs/how-to/extending.md's new evolution law of the rate-and-state family, followed on a copy of
 the package (see tests/test_recipes.py)."""
 
 import json

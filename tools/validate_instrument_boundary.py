@@ -3,9 +3,9 @@
 gains (fig6): the prediction from the linearised one-period map (``lfa-sim stability-boundary
 --scene``), the simulated boundary by bisection on F_n with tick-loop runs (the regime judged from
 the measured channels over ``--seconds`` of sliding, several cycles).  Writes a JSON table and a
-figure (default docs/instrument-boundary.{json,png}).
+figure (default docs/benchmarks/instrument-boundary.json, docs/figures/instrument-boundary.png).
 
-    python tools/validate_instrument_boundary.py [--seconds 200] [--out docs/instrument-boundary]
+    python tools/validate_instrument_boundary.py [--seconds 200] [--json FILE] [--png FILE] [--plot-only]
 """
 
 from __future__ import annotations
@@ -55,8 +55,15 @@ def simulated_boundary(sc, guess, seconds, steps=5):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=200.0, help="s of each simulated run (default 200)")
-    p.add_argument("--out", default="docs/instrument-boundary", help="output stem (.json and .png)")
+    p.add_argument("--json", default="docs/benchmarks/instrument-boundary.json", help="the result (JSON)")
+    p.add_argument("--png", default="docs/figures/instrument-boundary.png", help="the figure")
+    p.add_argument("--plot-only", action="store_true", help="draw the figure from --json, simulate nothing")
     a = p.parse_args(argv)
+    if a.plot_only:
+        with open(a.json) as fh:
+            plot(json.load(fh), a.png)
+        print(f"wrote {a.png}")
+        return 0
     rows = []
     for g in GAINS:
         for v in SPEEDS:
@@ -73,13 +80,24 @@ def main(argv=None) -> int:
                   f"{100 * (pred / sim - 1):+.1f}%  ({took:.0f} s)", flush=True)  # fmt: skip
     worst = max(abs(r["difference"]) for r in rows)
     print(f"largest difference: {100 * worst:.1f}% over {len(rows)} points")
-    with open(a.out + ".json", "w") as fh:
-        json.dump({"seconds": a.seconds, "rows": rows, "largest_difference": worst}, fh, indent=1)
+    from lfa_sim.bench.machine import environment
+
+    result = {"seconds": a.seconds, "rows": rows, "largest_difference": worst, "environment": environment()}
+    with open(a.json, "w") as fh:
+        json.dump(result, fh, indent=1)
+    plot(result, a.png)
+    print(f"wrote {a.json} and {a.png}")
+    return 0
+
+
+def plot(result: dict, path: str) -> None:
+    """The predicted boundary (lines) and the simulated one (points) per loop gain, over Eq. (26)'s."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows, worst = result["rows"], result["largest_difference"]
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     for k, g in enumerate(GAINS):
         rr = [r for r in rows if r["loop_gain_m_per_N"] == g]
@@ -99,9 +117,7 @@ def main(argv=None) -> int:
     ax.set_title(f"fig6 instrument: prediction against simulation (largest difference {100 * worst:.1f}%)",
                  fontsize=9)  # fmt: skip
     fig.tight_layout()
-    fig.savefig(a.out + ".png")
-    print(f"wrote {a.out}.json and {a.out}.png")
-    return 0
+    fig.savefig(path)
 
 
 def linear_free(v):

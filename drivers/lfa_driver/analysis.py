@@ -112,7 +112,7 @@ def too_short(after_s: float, transient_s: float, slowest_s: float | None = None
     """Why ``after_s`` seconds after a loading transient of ``transient_s`` are too few to tell
     steady sliding from stick-slip ("" if they are enough): they must last twice the transient,
     :data:`MIN_JUDGED`, and twice ``slowest_s``, the slowest growth or decay time of steady
-    sliding (1 / |Re| of the eigenvalue with the largest real part), if known."""
+    sliding (1 / ``|Re|`` of the eigenvalue with the largest real part), if known."""
     need = max(2.0 * transient_s, MIN_JUDGED, 2.0 * slowest_s if slowest_s else 0.0)
     if after_s >= need:
         return ""
@@ -142,7 +142,7 @@ def loading_transient(lateral_force: np.ndarray, sample_rate: float) -> int:
 
 
 def slowest_time(eigenvalues) -> float | None:
-    """The slowest growth or decay time of steady sliding (s), 1 / |Re lambda| of the eigenvalue
+    """The slowest growth or decay time of steady sliding (s), 1 / ``|Re lambda|`` of the eigenvalue
     with the largest real part (None if there are none; inf at the stability boundary)."""
     lam = np.asarray(eigenvalues, dtype=complex)
     if lam.size == 0:

@@ -17,7 +17,7 @@ stability call the numpy forms through :data:`LAWS`.
   smooth, parameterised by its crossover speed ``v_c``: Bingham's regularised
   form, which the tiers with inertia run.
 
-Adding a law that depends on the speed alone (see ``docs/EXTENDING.md``):
+Adding a law that depends on the speed alone (see ``docs/how-to/extending.md``):
 
 1. here: a code, its branch in :func:`stress`, :func:`stress_slope` and
    :func:`speed_for_stress` (:func:`_invert` serves any smooth monotone law),
