@@ -268,6 +268,9 @@ def scene_toml(scene: dict) -> str:
             q = VALUES[f"{s.name}.{key}"].quantity
             unit = f" ({q.units})" if q.units and q.units != "1" else ""
             lines.append(f"{key} = {_toml_value(table[key])}  # {q.help}{unit}")
+    for fault in scene.get("faults", ()):  # the schedule, as written (lfa_sim.engine.faults)
+        lines += ["", "[[faults]]"]
+        lines += [f"{key} = {_toml_value(v)}" for key, v in fault.items() if v != float("inf")]
     return "\n".join(lines) + "\n"
 
 

@@ -33,7 +33,9 @@ from ..numerics.sprung_ros2 import cache as sprung_cache
 from ..numerics.toolbox import N_STATS, S_STEPS, STATUS_TEXT
 from ..physics import material, rate_state, steady
 from ..physics.parameters import I_FN, I_KL, I_KLL, I_KLN, I_KNL, I_KNN, Parameters, kernel_vector
+from . import faults
 from .contact_point import ContactFinder
+from .faults import Injector
 from .layout import (
     APPROACH,
     CH_DEPTH,
@@ -205,10 +207,12 @@ class Engine:
             stats=np.zeros(N_STATS, np.int64), wc=wc, t_sub=np.zeros(q), y_sub=np.zeros((q, 3)),
             sub=np.zeros((5, q)),
             f0=f0, f1=f1, k1=k1, k2=k2, u=u, ynew=ynew, ft=ft, J=J, M=M, piv=piv, jstate=jstate,
+            dist=np.zeros((2, 1)),
         )  # fmt: skip
         self.seq = 0
         self.seconds = 0.0
         self.warnings = true.stage.warnings(drive_speed)
+        self.faults = Injector(self, seed)  # faults on demand (none: the tick loop as ever)
         self.contact_point = ContactFinder()  # the depth channel's zero, at every approach
         self._fed = 0  # samples of this approach the finder has taken
         if int(md[MD_PHASE]) == APPROACH:
@@ -413,6 +417,18 @@ class Engine:
         if int(s.md[MD_PHASE]) != APPROACH and s.md[MD_IDEAL] != 1:
             pi_bumpless(s.ctl, self.setpoint - s.es[E_FNMEAS], out, gain)
 
+    # -- faults on demand (lfa_sim.engine.faults) -------------------------------------------
+    def inject(self, kind: str, size=None, *, at=None, at_position=None, duration=None, **params) -> dict:
+        """A fault of the instrument: from ``at`` (s; default: the next sample) or when the stage
+        reaches ``at_position`` (m), for ``duration`` s (default: until cleared), of ``size`` in
+        its kind's unit (default: the kind's). Returns it as a dict."""
+        f = faults.make(kind, size, at=at, at_position=at_position, duration=duration, **params)
+        return self.faults.add(f).as_dict()
+
+    def clear_injected(self) -> int:
+        """End every injected fault now, the instrument as it was; returns how many were on or due."""
+        return self.faults.clear()
+
     # -- running -----------------------------------------------------------
     def warm_up(self) -> float:
         """Load (or compile) the tick loop without advancing; returns the seconds it took."""
@@ -429,7 +445,10 @@ class Engine:
         out = np.empty((n, N_CH))
         parked = self.retracted
         tick = _time.perf_counter()
-        done = advance(n, self._s, self._c, self._w, self._noise, out)
+        if self.faults.idle:
+            done = advance(n, self._s, self._c, self._w, self._noise, out)
+        else:
+            done = self.faults.run(n, out, self._ticks)
         self.seconds += _time.perf_counter() - tick
         if parked and self.retracted:
             self.contact_point.free(out[:done, CH_NORMAL_FORCE])
@@ -450,6 +469,9 @@ class Engine:
         block = Block(seq=self.seq, t0=t0, sample_rate=self.sample_rate, data=data)
         self.seq += 1
         return block
+
+    def _ticks(self, n: int, out: np.ndarray) -> int:
+        return advance(n, self._s, self._c, self._w, self._noise, out)
 
     def _find_contact(self, out: np.ndarray):
         """Look for this approach's contact point in a block; once found, the depth channel's

@@ -37,7 +37,8 @@ MD_RIGID = 4  # 1: a rigid reference sample with a lateral stop (calibration)
 MD_AUTOSTART = 5  # 1: the stage starts by itself after landing and t0 (0: it waits for start())
 MD_SAMPLES = 6  # samples advanced since the engine was made
 MD_RATE_STATE = 7  # 1: a classical rate-and-state contact (no indentation; state variables in y)
-N_MODES = 8
+MD_DISTURBED = 8  # 1: the heads' disturbance rows (Work.dist, V at each ADC input) are added
+N_MODES = 9
 
 #: status of a step whose dense output did not reach the period's end
 INCOMPLETE = 99
@@ -119,6 +120,8 @@ FLAG_PIEZO_STOP = 16
 FLAG_STAGE_LIMIT = 32
 FLAG_LOOP_SATURATED = 64
 FLAG_NO_CONTACT = 128
+FLAG_LOW_LIGHT_LATERAL = 256  # the head's sum signal: its light below 90% of its power
+FLAG_LOW_LIGHT_NORMAL = 512
 FLAG_NAMES = {
     FLAG_ADC_LATERAL: "lateral ADC over range",
     FLAG_ADC_NORMAL: "normal ADC over range",
@@ -128,6 +131,8 @@ FLAG_NAMES = {
     FLAG_STAGE_LIMIT: "stage at its travel limit",
     FLAG_LOOP_SATURATED: "feedback output limited",
     FLAG_NO_CONTACT: "tip out of contact",
+    FLAG_LOW_LIGHT_LATERAL: "lateral head light low (sum signal)",
+    FLAG_LOW_LIGHT_NORMAL: "normal head light low (sum signal)",
 }
 
 #: below this depth (m) a contact whose step size collapses is taken as pulled off

@@ -110,6 +110,7 @@ from .layout import (
     MANUAL,
     MD_AUTOSTART,
     MD_CONTACT,
+    MD_DISTURBED,
     MD_IDEAL,
     MD_PHASE,
     MD_RATE_STATE,
@@ -138,7 +139,9 @@ Settings = namedtuple("Settings", "k hv kn dq pv cp sp st atol")
 #: scratch arrays and counters: the stepper's caches, the contact's analog points of one period
 #: (``t_sub``, ``y_sub``) and the heads' (``sub``: deflections dx, dz and the extension, by row;
 #: then each point's time after the period's start and its fraction of the period)
-Work = namedtuple("Work", "stats wc t_sub y_sub sub f0 f1 k1 k2 u ynew ft J M piv jstate")
+#: ``dist``: volts added at the lateral (row 0) and normal (row 1) ADC inputs, sample by sample,
+#: while ``md[MD_DISTURBED]`` is 1 (an injected fault: pickup, a noise burst, an offset)
+Work = namedtuple("Work", "stats wc t_sub y_sub sub f0 f1 k1 k2 u ynew ft J M piv jstate dist")
 #: the heads' noise: the seeded generator, each head's settings, state and 1/f rows (0 lateral,
 #: 1 normal; see :func:`~lfa_sim.instrument.heads.pack_noise`), drawn inside the loop
 Noise = namedtuple("Noise", "rng nz ns rows")
@@ -261,7 +264,7 @@ def ticks(
     n,
     y, es, md, pz, ctl, stg, filt,  # State
     k, hv, kn, dq, pv, cp, sp, st, atol,  # Settings
-    stats, wc, t_sub, y_sub, sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate,  # Work
+    stats, wc, t_sub, y_sub, sub, f0, f1, k1, k2, u, ynew, ft, J, M, piv, jstate, dist,  # Work
     rng, nz, ns, rows,  # Noise
     out,
 ):  # fmt: skip
@@ -295,6 +298,7 @@ def ticks(
     # a classical rate-and-state contact: no indentation and no inertia (its inertia time is
     # microseconds), its state variables in y[1], y[2], on the generic ROS2
     rsf = md[MD_RATE_STATE] == 1
+    disturbed = md[MD_DISTURBED] == 1
     # the generic ROS2 runs the ideal loop's reduced tier and any rate-and-state contact (the
     # engine passes ``wc`` None), the scalar one the sprung tier (``wc`` its Jacobian cache):
     # see _contact_step
@@ -480,7 +484,11 @@ def ticks(
             es[E_EXT] = e_last
         else:
             es[E_EXT] = e_new
-        # noise (m, converted at the head's slope) and the ADC
+        # an injected disturbance at the ADC inputs (V), then the noise (m, converted at the
+        # head's slope) and the ADC
+        if disturbed:
+            vl += dist[0, i]
+            vn += dist[1, i]
         vl, over_l = adc(vl + s_l * noise_l, bits, vrange)
         vn, over_n = adc(vn + s_n * noise_n, bits, vrange)
         vp, _ = adc(vp, bits, vrange)

@@ -10,8 +10,9 @@ scene`` lists them all with their units).  Unknown sections or keys, and values 
 of range, are errors that name the key, the value and what was expected.
 
 Built-in scenes: ``table1`` (the default), ``fig6`` (7.2 mN, 28 um/s,
-k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6) and ``rate_state`` (a classical
-rate-and-state contact, the aging law, under the same instrument, calibrated exactly).
+k_l = 137 N/m, R = 4 um: the stick-slip of Fig. 6), ``rate_state`` (a classical
+rate-and-state contact, the aging law, under the same instrument, calibrated exactly) and
+``faults`` (fig6 with a schedule of faults, ``[[faults]]``: see :mod:`lfa_sim.engine.faults`).
 """
 
 from __future__ import annotations
@@ -21,13 +22,14 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 
 from ...engine import Engine
+from ...engine import faults as _faults
 from ...errors import ParameterError
 from ...instrument import FeedbackLoop, Instrument, Tolerances, draw_true
 from ...physics.parameters import Parameters
 from .. import schema
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-BUILTIN = ("table1", "fig6", "rate_state")
+BUILTIN = ("table1", "fig6", "rate_state", "faults")
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,8 @@ class Scene:
     tolerances: Tolerances = field(default_factory=Tolerances)
     seed: int = 0
     rtol: float = 1e-5
+    #: the ``[[faults]]`` schedule (lfa_sim.engine.faults), each as a plain table
+    faults: tuple = ()
 
     @property
     def true(self) -> Instrument:
@@ -50,10 +54,13 @@ class Scene:
 
     def engine(self, **changes) -> Engine:
         sc = replace(self, **changes) if changes else self
-        return Engine(
+        eng = Engine(
             sc.contact, sc.normal_force, sc.drive_speed, nominal=sc.nominal, true=sc.true, seed=sc.seed,
             rtol=sc.rtol,
         )  # fmt: skip
+        for fault in _faults.schedule([dict(f) for f in sc.faults]):
+            eng.faults.add(fault)
+        return eng
 
     def as_dict(self) -> dict:
         """The scene as nested plain data, in the sections of a scene file (recordings, ``--json``)."""
@@ -76,6 +83,8 @@ class Scene:
             node[leaf] = dc(getattr(self.nominal, f.name))
         out["calibration"] = {"seed": self.seed, **dc(self.tolerances)}
         out["integration"] = {"rtol": self.rtol}
+        if self.faults:
+            out["faults"] = [dict(f) for f in self.faults]
         return out
 
 
@@ -86,6 +95,8 @@ def _tables(data: dict) -> dict:
     top = {name.split(".")[0] for name in schema.SECTION}
     out = {}
     for key, table in data.items():
+        if key == "faults":  # the schedule: an array of tables (from_dict)
+            continue
         if key not in top:
             raise ParameterError(f"[{key}]", table, "a section among " + ", ".join(sorted(top)))
         if key == "heads":
@@ -134,6 +145,7 @@ def from_dict(data: dict, name: str = "scene") -> Scene:
     seed = cal.pop("seed", schema.VALUES["calibration.seed"].default)
     operating = replace(schema.OperatingPoint(), **v["operating"])
     integration = replace(schema.Integration(), **v["integration"])
+    schedule = _faults.schedule(data["faults"]) if "faults" in data else []
     return Scene(
         name=name,
         contact=Parameters(**v["contact"]).with_(k_l=springs.k_l),
@@ -143,6 +155,7 @@ def from_dict(data: dict, name: str = "scene") -> Scene:
         tolerances=replace(Tolerances(), **cal),
         seed=seed,
         rtol=integration.rtol,
+        faults=tuple(f.as_dict() for f in schedule),
     )
 
 
