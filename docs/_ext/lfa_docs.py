@@ -136,6 +136,19 @@ def device_markdown() -> str:
     return "\n".join(out)
 
 
+def faults_markdown() -> str:
+    """The kinds of fault on demand (``do inject``), from lfa_sim.engine.faults.KINDS."""
+    from lfa_sim.engine import faults
+
+    rows = []
+    for name, k in faults.KINDS.items():
+        size = f"{_default(k.default_size)} {_unit(k.size)}; {k.size.expected()}"
+        params = "; ".join(f"`{p}` ({q.expected()}, default {_default(d)})" for p, (q, d) in k.params.items())
+        rows.append([f"`{name}`", k.group, k.help, size, params or "–", k.shows])
+    header = ["kind", "group", "what happens", "size (default; allowed)", "parameters", "where it shows"]
+    return table(header, rows)
+
+
 # -- the benchmarks ---------------------------------------------------------------------------------
 
 
@@ -450,6 +463,7 @@ def pages() -> dict[str, str]:
         "scene-schema.md": schema_markdown(),
         "model-parameters.md": model_markdown(),
         "device.md": device_markdown(),
+        "faults.md": faults_markdown(),
         "headlines.md": headline_markdown(),
     }
     for name in RENDER:

@@ -129,8 +129,8 @@ class LFA:
         again within it.  ``server_public_key`` (the server's public ``NAME.key`` file) and
         ``client_key`` (this client's ``NAME.key_secret``) switch on CurveZMQ, which a server on
         a non-loopback address requires (``lfa-sim keys`` makes the files).  ``protocol``: the
-        version spoken, ``lfa-zmq/1.1`` (default) or ``lfa-zmq/1.0`` (an older instrument; then
-        no time stamps, events or wait_until)."""
+        version spoken, ``lfa-zmq/1.2`` (default), ``lfa-zmq/1.1`` (no faults on demand) or
+        ``lfa-zmq/1.0`` (an older instrument; then no time stamps, events or wait_until)."""
         if protocol not in P.VERSIONS:
             raise LFAError("WrongType", f"protocol {protocol!r}: one of {', '.join(P.VERSIONS)}", "protocol")
         self.protocol = protocol
@@ -387,6 +387,18 @@ class LFA:
     def retract(self, timeout: float = 120.0):
         self.do("retract")
         return self.wait_for("idle", timeout)
+
+    def inject(self, kind: str, size: float | None = None, duration: float | None = None, **params) -> dict:
+        """A fault on demand (a simulated instrument, lfa-zmq/1.2): ``kind`` one of ``describe()
+        ["faults"]``, ``size`` in its unit (default the kind's), for ``duration`` s (default: until
+        :meth:`clear_injected`); ``params`` the kind's others (``head="normal"``,
+        ``at_position=``, ...). Returns the fault as the instrument took it."""
+        args = {k: v for k, v in (("size", size), ("duration", duration)) if v is not None}
+        return self.do("inject", kind=kind, **args, **params)["injected"]
+
+    def clear_injected(self) -> int:
+        """End every injected fault (lfa-zmq/1.2); returns how many there were."""
+        return self.do("clear_injected")["cleared"]
 
     def read_timed(self, name: str) -> tuple:
         """``(value, instrument time, wall time)`` of a parameter (1.1: every reply carries both)."""

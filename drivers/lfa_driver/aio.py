@@ -282,6 +282,17 @@ class AsyncLFA:
         await self.do("retract")
         return await self.wait_for("idle", timeout)
 
+    async def inject(
+        self, kind: str, size: float | None = None, duration: float | None = None, **params
+    ) -> dict:
+        """As :meth:`lfa_driver.LFA.inject`."""
+        args = {k: v for k, v in (("size", size), ("duration", duration)) if v is not None}
+        return (await self.do("inject", kind=kind, **args, **params))["injected"]
+
+    async def clear_injected(self) -> int:
+        """As :meth:`lfa_driver.LFA.clear_injected`."""
+        return (await self.do("clear_injected"))["cleared"]
+
     async def tare(self, timeout: float = 5.0):
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout

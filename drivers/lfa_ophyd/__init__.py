@@ -1,4 +1,4 @@
-"""ophyd-async devices for a lateral force apparatus over lfa-zmq/1.1, for Bluesky plans.
+"""ophyd-async devices for a lateral force apparatus over lfa-zmq/1.1 and later, for Bluesky plans.
 
 * :class:`LFASignalBackend`: an instrument parameter as a signal, source
   ``lfa-zmq://HOST:PORT/NAME``; units, limits, precision from ``describe``;

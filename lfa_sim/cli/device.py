@@ -50,6 +50,49 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def _ctl_inject(lfa, args) -> tuple:
+    """``inject KIND`` or ``clear-injected``: no lease needed (a fault comes from the world)."""
+    from ..errors import ParameterError
+
+    if args.action == "clear-injected":
+        n = lfa.clear_injected()
+        return {"action": args.action, "cleared": n}, f"clear-injected: {n} fault(s) ended"
+    if not args.kind:
+        raise ParameterError("KIND", None, "the fault's kind after inject (describe lists them: ctl kinds)")
+    params = {}
+    for text in args.param:
+        name, sep, raw = text.partition("=")
+        if not sep:
+            raise ParameterError("--param", text, "NAME=VALUE, e.g. --param frequency=60")
+        try:
+            params[name.strip()] = float(raw)
+        except ValueError:
+            params[name.strip()] = raw.strip()
+    if args.head:
+        params["head"] = args.head
+    size = None if args.size is None else positive_or_any("--size", args.size)
+    duration = None if args.duration is None else positive("--for", args.duration, "s", high=1e6)
+    f = lfa.inject(args.kind, size=size, duration=duration, **params)
+    kinds = lfa.describe().get("faults", {})
+    unit = kinds.get(f["kind"], {}).get("size", {}).get("units", "")
+    lasting = (
+        "until clear-injected" if f.get("duration") in (None, float("inf")) else f"for {f['duration']:g} s"
+    )
+    return {
+        "action": args.action,
+        "injected": f,
+    }, f"injected {f['kind']}, size {f['size']:g} {unit}, {lasting}"
+
+
+def positive_or_any(name: str, text: str) -> float:
+    from ..errors import ParameterError
+
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError(name, text, "a number in the kind's unit") from None
+
+
 def _ctl_do(lfa, action: str) -> str:
     """One action that needs the lease, taken for it and given back."""
     from lfa_driver import LFAError
@@ -118,6 +161,10 @@ def cmd_ctl(args) -> int:
                     f"  instrument time {st['time']:.3f} s, block {st['seq']}",
                 ]
                 lines += [f"  {name:<16} {values[name] * sc:.6g} {u}" for name, u, sc in WATCHED]
+                for f in st.get("injected", []):
+                    lines.append(
+                        f"  injected: {f['kind']} (size {f['size']:g}){'' if f.get('on') else ', due'}"
+                    )
                 if st.get("recording"):
                     r = st["recording"]
                     err = f": {r['error']}" if r["error"] else ""
@@ -125,6 +172,8 @@ def cmd_ctl(args) -> int:
                 emit(args, payload, "\n".join(lines))
             elif args.action == "watch":
                 _watch(lfa, args, sys.stdout)
+            elif args.action in ("inject", "clear-injected"):
+                emit(args, *_ctl_inject(lfa, args))
             else:
                 text = _ctl_do(lfa, args.action)
                 emit(args, {"action": args.action, "state": lfa.read("state")}, text)
@@ -146,7 +195,7 @@ def register(sub) -> None:
     """The device commands' parsers."""
     sv = sub.add_parser(
         "serve",
-        help="serve the instrument as a device: lfa-zmq/1.1 (and 1.0) over ZeroMQ, SECoP with --secop",
+        help="serve the instrument as a device: lfa-zmq/1.2 (1.1, 1.0) over ZeroMQ, SECoP with --secop",
         description="Serve a scene as an LFA device: commands on a ROUTER socket (--bind), data blocks "
         "on a PUB socket (--data-bind, default the next port), paced to the wall clock unless --speed "
         "says otherwise. Loopback only, unless CurveZMQ keys are given.",
@@ -184,13 +233,30 @@ def register(sub) -> None:
     sv.set_defaults(func=cmd_serve)
     ct = sub.add_parser(
         "ctl",
-        help="the instrument from the shell: status, stop, retract, clear-fault, tare, watch",
+        help="the instrument from the shell: status, stop, retract, clear-fault, tare, watch, inject",
         description="Look at a served instrument, or act on it: status (state, fault, the last measured "
         "values), stop (the stage), retract (the tip), clear-fault (once retracted), tare (zero the "
-        "forces, the tip out of contact), watch (live values until Ctrl-C). The actions take the control "
-        "lease for their time, and fail with a message if another client holds it.",
+        "forces, the tip out of contact), watch (live values until Ctrl-C), inject KIND (a fault on "
+        "demand: --size, --for S, --head, --param) and clear-injected. The actions take the control "
+        "lease for their time, and fail with a message if another client holds it; inject and "
+        "clear-injected need no lease (a fault comes from the world, while a script keeps control).",
     )
-    ct.add_argument("action", choices=("status", "stop", "retract", "clear-fault", "tare", "watch"))
+    ct.add_argument(
+        "action",
+        choices=("status", "stop", "retract", "clear-fault", "tare", "watch", "inject", "clear-injected"),
+    )
+    ct.add_argument("kind", nargs="?", default=None, metavar="KIND",
+                    help="inject: the fault's kind (describe lists them, with units)")  # fmt: skip
+    ct.add_argument(
+        "--size", default=None, help="inject: the fault's size in its kind's unit (default the kind's)"
+    )
+    ct.add_argument("--for", dest="duration", default=None, metavar="S",
+                    help="inject: how long it lasts, s (default: until clear-injected)")  # fmt: skip
+    ct.add_argument(
+        "--head", choices=("lateral", "normal"), default=None, help="inject: the head a head fault strikes"
+    )
+    ct.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="inject: another parameter of the kind (repeatable), e.g. frequency=60")  # fmt: skip
     ct.add_argument("--endpoint", default="tcp://127.0.0.1:5555", help="the instrument's command socket")
     ct.add_argument("--timeout", default="5", metavar="S", help="seconds to wait for each reply (default 5)")
     ct.add_argument("--interval", default="0.5", metavar="S", help="watch: s between lines (default 0.5)")

@@ -28,20 +28,22 @@ import secrets
 from collections import OrderedDict, deque
 
 import numpy as np
-from lfa_protocol import VERSION, VERSIONS, LFAError, Request, speaks_1_1
+from lfa_protocol import VERSION, VERSIONS, LFAError, Request, speaks_1_1, speaks_1_2
 
 from .. import __version__
 from ..config import scenes
 from ..engine import (
     CHANNEL_UNITS,
     CHANNELS,
+    FLAG_LOW_LIGHT_NORMAL,
     FLAG_NAMES,
     FLAG_NO_CONTACT,
     FLAG_PIEZO_STOP,
     FLAG_STAGE_LIMIT,
     SLIDING,
+    faults,
 )
-from ..errors import LfaSimError
+from ..errors import LfaSimError, ParameterError
 from ..quantity import Quantity
 from .ring import Ring
 from .tables import (
@@ -60,6 +62,9 @@ from .tables import (
     next_step,
 )
 from .waits import Waits
+
+#: the commands lfa-zmq/1.2 added: a request of an older version does not see them
+COMMANDS_1_2 = ("inject", "clear_injected")
 
 
 class Device:
@@ -84,6 +89,7 @@ class Device:
         self.recording: dict | None = None  # the server's recording: file, entry, error
         self.recorder_control = None  # the server's hook for do record / stop_recording
         self.waits = Waits()  # the wait_until pending
+        self.computer: list = []  # the computer's faults injected, for the server's next turn
         self._load(scenes.load(scene))
         self.now = now
 
@@ -179,14 +185,17 @@ class Device:
             for c in PUBLISHED
         }
         out["flags"] = {str(bit): text for bit, text in FLAG_NAMES.items()}
+        commands = {c: cmd for c, cmd in COMMANDS.items() if speaks_1_2(v) or c not in COMMANDS_1_2}
         if not speaks_1_1(v):
-            out["commands"] = {c: list(cmd.states) for c, cmd in COMMANDS.items()}
+            out["commands"] = {c: list(cmd.states) for c, cmd in commands.items()}
         else:
             out["commands"] = {
                 c: {"states": list(cmd.states), "help": cmd.help,
                     "args": {a: q.metadata() for a, q in cmd.args.items()}}
-                for c, cmd in COMMANDS.items()
+                for c, cmd in commands.items()
             }  # fmt: skip
+        if speaks_1_2(v):
+            out["faults"] = faults.describe()
         return out
 
     def snapshot(self) -> dict:
@@ -202,6 +211,7 @@ class Device:
             "loop_integral_time": e.loop_integral_time,
             "controlled": self.lease_token is not None,
             "recording": dict(self.recording) if self.recording else None,
+            "injected": [f["kind"] for f in self.injected],
         }
 
     # -- waiting for instrument time (1.1) -----------------------------------------------
@@ -254,6 +264,8 @@ class Device:
             "seq": self.seq,
             "controlled": self._lease_token is not None and self.now <= self._lease_until,
         }
+        if self.injected:
+            out["injected"] = self.injected
         if self.recording is not None:
             out["recording"] = dict(self.recording)
         return out
@@ -335,12 +347,15 @@ class Device:
             return self.fetch(req.args)
         if op == "lease":
             return self.lease(req.value, req.client, now)
-        # writes
+        # writes; a fault is injected by the world, not by a controller: any client may (1.2), so
+        # that a script under test keeps its lease while a test injects into its instrument
+        if op == "do" and req.name in COMMANDS_1_2:
+            return self.do(req.name, req.args, req.v)
         self._require_lease(req.client, now)
         if op == "change":
             return self.change(req.name, req.value)
         if op == "do":
-            return self.do(req.name, req.args)
+            return self.do(req.name, req.args, req.v)
         raise LFAError("NoSuchCommand", f"unknown operation {op!r}", "op")
 
     # -- the lease -----------------------------------------------------------------
@@ -392,7 +407,9 @@ class Device:
         par.set(self, float(value))
         return self.read(name)
 
-    def do(self, command, args):
+    def do(self, command, args, v: str = VERSION):
+        if command in COMMANDS_1_2 and not speaks_1_2(v):
+            raise LFAError("NoSuchCommand", f"{command} is new in lfa-zmq/1.2 (the request: {v})", "name")
         if command not in COMMANDS:
             raise LFAError("NoSuchCommand", f"no command {command!r}: one of {', '.join(COMMANDS)}", "name")
         if self.state not in COMMANDS[command].states:
@@ -498,6 +515,40 @@ class Device:
     def _do_sim_inject_fault(self, args):
         self.trip(self._arg("sim.inject_fault", args, "text", "injected fault"))
 
+    # -- faults on demand (1.2) -----------------------------------------------------
+    def _do_inject(self, args):
+        """A fault of the instrument (the engine's, lfa_sim.engine.faults) or of the computer (the
+        server's: ``computer`` holds what it is to do at its next turn)."""
+        kind = self._arg("inject", args, "kind")
+        params = {k: v for k, v in args.items() if k not in ("kind", "size", "duration", "at_position")}
+        try:
+            fault = faults.make(kind, args.get("size"), duration=args.get("duration"),
+                                at_position=args.get("at_position"), **params)  # fmt: skip
+        except ParameterError as exc:
+            field = exc.name.split(".", 1)[-1]
+            raise LFAError("RangeError", str(exc).removeprefix("parameter "), field) from None
+        if faults.KINDS[kind].device:
+            self.computer.append(fault.as_dict())
+            return {"injected": fault.as_dict()}
+        return {"injected": self.engine.inject(kind, fault.size, duration=args.get("duration"),
+                                               at_position=fault.at_position, **fault.params)}  # fmt: skip
+
+    def _do_clear_injected(self, args):
+        n = self.engine.clear_injected() + len(self.computer)
+        self.computer.clear()
+        return {"cleared": n}
+
+    @property
+    def injected(self) -> list:
+        """The faults injected and not yet over: the instrument's, then the computer's pending."""
+        return [*self.engine.faults.listing(), *({**f, "on": False} for f in self.computer)]
+
+    def restart(self):
+        """What a restarted server is: a new session of the scene, nobody in control, idle."""
+        self._load(self.scene)
+        self._lease_token = None
+        self._lease_until = -math.inf
+
     def _do_sim_time_scale(self, args):
         f = args.get("factor")
         self.time_scale = float("inf") if f == "max" else float(self._arg("sim.time_scale", args, "factor"))
@@ -530,6 +581,8 @@ class Device:
                 self.trip(f"normal force above {F_N_LIMIT:g} N")
             elif before in ("approaching", "in_contact", "sliding") and np.any(flags & FLAG_PIEZO_STOP):
                 self.trip("piezo at its range limit")
+            elif before in ("approaching", "in_contact", "sliding") and np.any(flags & FLAG_LOW_LIGHT_NORMAL):
+                self.trip("normal head's light low (sum signal): the loop cannot read the normal force")
             elif before in ("in_contact", "sliding") and np.any(flags & FLAG_NO_CONTACT):
                 self.trip("contact lost")
             elif before == "sliding" and np.any(flags & FLAG_STAGE_LIMIT):

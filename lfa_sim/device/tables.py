@@ -13,7 +13,7 @@ from typing import Any
 from lfa_protocol import LFAError
 
 from ..config import schema
-from ..engine import CHANNEL_SPECS, CHANNELS
+from ..engine import CHANNEL_SPECS, CHANNELS, faults
 from ..errors import short
 from ..quantity import OutOfSchema, Quantity
 
@@ -143,6 +143,18 @@ COMMANDS = {
         STATES, "latch a fault, as an interlock would",
         {"text": Quantity("", "the fault's text", kind="str", high=200)},
     ),
+    "inject": Command(
+        STATES, "a fault on demand (1.2): of the heads, the actuators, the contact or the computer; "
+        "describe's faults lists the kinds, each size's unit and limits",
+        {
+            "kind": Quantity("", "the fault's kind", kind="enum", choices=tuple(faults.KINDS)),
+            "size": Quantity("", "its size, in its kind's unit (default: the kind's)"),
+            "duration": Quantity("s", "how long it lasts (default: until clear_injected)", 1e-3, 1e6),
+            "at_position": Quantity("m", "begin when the stage gets there (default: at once)", 0.0, 1.0),
+            **{name: q for name, q in faults.PARAMS.items() if name not in ("size",)},
+        },
+    ),
+    "clear_injected": Command(STATES, "end every injected fault (1.2): the instrument as it was"),
     "sim.time_scale": Command(
         STATES, "instrument seconds per wall second",
         {"factor": Quantity("1", "a factor on real time (or 'max': as fast as it runs)", 0.01, 1e4)},

@@ -1,4 +1,4 @@
-"""lfa-zmq/1.1 (and 1.0): the wire contract between an LFA (real or simulated) and its clients.
+"""lfa-zmq/1.2 (and 1.1, 1.0): the wire contract between an LFA (real or simulated) and its clients.
 
 Sans-I/O: bytes in, validated messages out, and back.  Both the server and
 the driver import this module and nothing else of each other.  See
@@ -24,11 +24,13 @@ import numpy as np
 
 V1_0 = "lfa-zmq/1.0"
 V1_1 = "lfa-zmq/1.1"
-VERSION = V1_1
+V1_2 = "lfa-zmq/1.2"
+VERSION = V1_2
 #: the versions this codec reads; a reply is in the version of its request
-VERSIONS = (V1_0, V1_1)
-#: data blocks are as in 1.0 and say so, so that 1.0 clients read them
+VERSIONS = (V1_0, V1_1, V1_2)
+#: data blocks are as in 1.0 and say so, so that 1.0 clients read them; events as in 1.1
 BLOCK_VERSION = V1_0
+EVENT_VERSION = V1_1
 
 
 def speaks_1_1(v: str) -> bool:
@@ -36,6 +38,13 @@ def speaks_1_1(v: str) -> bool:
     on replies, events, ``wait_until``, ``acquire(start=)``, recording commands, command
     arguments and help in ``describe``, and ``versions`` in ``identify``."""
     return v != V1_0
+
+
+def speaks_1_2(v: str) -> bool:
+    """Whether a request (or a server) of version ``v`` has what 1.2 added (SPEC.md): faults on
+    demand (``do inject``, ``do clear_injected``, the kinds in ``describe``, ``injected`` in
+    ``status`` and its event)."""
+    return v not in (V1_0, V1_1)
 
 
 #: a normal force has settled at its target when within this fraction of it, or within
@@ -384,7 +393,7 @@ def decode_block(frame: bytes) -> dict:
 def encode_event(session: str, name: str, value, t: float, wall: float) -> bytes:
     """An event (1.1, topic ``event``): a parameter or the state changed to ``value`` at instrument
     time ``t`` (s), wall time ``wall`` (s since the epoch)."""
-    msg = {"v": VERSION, "session": session, "name": name, "value": value, "t": t, "wall": wall}
+    msg = {"v": EVENT_VERSION, "session": session, "name": name, "value": value, "t": t, "wall": wall}
     return pack(msg, limit=MAX_MESSAGE)
 
 
@@ -398,13 +407,16 @@ def decode_event(frame: bytes) -> dict:
 __all__ = [
     "V1_0",
     "V1_1",
+    "V1_2",
     "speaks_1_1",
+    "speaks_1_2",
     "settled",
     "SETTLED",
     "SETTLED_ABS",
     "VERSION",
     "VERSIONS",
     "BLOCK_VERSION",
+    "EVENT_VERSION",
     "encode_event",
     "decode_event",
     "MAX_MESSAGE",

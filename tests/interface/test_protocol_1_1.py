@@ -35,8 +35,8 @@ def test_a_1_0_client_and_a_1_1_client_on_one_server(server_factory):
     assert r["v"] == "lfa-zmq/1.0" and not r["ok"] and r["error"]["class"] == "NoSuchCommand"
     with LFA(srv.endpoint, protocol="lfa-zmq/1.0") as old, LFA(srv.endpoint) as new:
         assert old.identify()["protocol"] == "lfa-zmq/1.0" and "versions" not in old.identify()
-        assert new.identify()["protocol"] == "lfa-zmq/1.1"
-        assert set(new.identify()["versions"]) == {"lfa-zmq/1.0", "lfa-zmq/1.1"}
+        assert new.identify()["protocol"] == "lfa-zmq/1.2"
+        assert set(new.identify()["versions"]) == {"lfa-zmq/1.0", "lfa-zmq/1.1", "lfa-zmq/1.2"}
         assert old.describe()["commands"]["approach"] == ["idle"]
         approach = new.describe()["commands"]["approach"]
         assert approach["states"] == ["idle"] and approach["args"]["normal_force"]["units"] == "N"

@@ -148,6 +148,7 @@ class Server(Admission, Recording):
         self._dropped = 0  # connections closed for messages of many frames since the last log line
         self._dropped_logged = -1e9
         self._failed_logged = -1e9
+        self._drop_blocks = 0  # blocks an injected fault drops from the live stream
         self.running = True
         self._keys_stamp = self._folder_stamp(o.client_keys)
         self._state = self.device.state
@@ -380,6 +381,9 @@ class Server(Admission, Recording):
                 self._log(f"lfa-sim: the SECoP node failed on a block ({type(exc).__name__}: {exc})")
         self._reply_due_waits()
         self._publish_events()
+        if self._drop_blocks > 0:  # an injected fault: the block is lost on the way (the ring has it)
+            self._drop_blocks -= 1
+            return
         try:
             self.pub.send_multipart([P.TOPIC_DATA, frame], zmq.NOBLOCK, copy=False)
         except zmq.Again:
@@ -425,6 +429,9 @@ class Server(Admission, Recording):
             self._guarded(self._serve_ready, ready, min(now + TURN_BUDGET, max(next_due, now + 0.001)))
             now = time.monotonic()
             self._guarded(self._serve_secop, ready, now)
+            if dev.computer:
+                self._guarded(self._computer_faults)
+                now = time.monotonic()
             dev.check_lease(now)
             if now >= next_due:
                 self._step()
@@ -445,6 +452,42 @@ class Server(Admission, Recording):
                     self._trim(0)
                 keys_checked = now
         self.close()
+
+    def _computer_faults(self):
+        """The computer's faults injected (``do inject``), as the server would suffer them."""
+        dev = self.device
+        while dev.computer:
+            f = dev.computer.pop(0)
+            kind = f["kind"]
+            self._log(f"lfa-sim: injected fault: {kind} (size {f['size']:g})")
+            if kind == "dropped_blocks":
+                self._drop_blocks += int(f["size"])
+            elif kind == "server_stall":
+                time.sleep(f["size"])  # nothing answered, nothing published: a stalled server
+            elif kind in ("drop_connections", "restart"):
+                if kind == "restart":
+                    dev.restart()
+                    self._snapshot = dev.snapshot()
+                self._drop_connections()
+
+    def _drop_connections(self):
+        """Every connection dropped: the endpoints unbound (libzmq closes the connections accepted
+        through them) and bound again; clients reconnect by themselves, their requests in flight
+        lost (a driver retries them)."""
+        for sock, endpoint in ((self.router, self.o.bind), (self.pub, self.data_bind)):
+            bound = sock.getsockopt_string(zmq.LAST_ENDPOINT) or endpoint
+            try:
+                sock.unbind(bound)
+            except zmq.ZMQError:
+                pass
+            for attempt in range(200):  # libzmq closes the listener in its own thread: bind once it has
+                try:
+                    sock.bind(endpoint)
+                    break
+                except zmq.ZMQError:
+                    if attempt == 199:
+                        raise
+                    time.sleep(0.01)
 
     def _guarded(self, serve, *args):
         """Serve, and survive what fails in it (a system out of file descriptors, a bug): the
