@@ -32,17 +32,25 @@ WARM = (
 )
 
 
-def pytest_configure(config):
+def warm() -> tuple:
+    """Compile (or load) the kernels of :data:`WARM`, a process each; ``(seconds, failures)``.
+    CI calls it while it installs the rest (``.ci/run``), so that the tests find the cache full."""
     import subprocess
     import sys
     import time
 
-    if hasattr(config, "workerinput") or config.option.collectonly:
-        return  # a worker, or nothing to run
     t0 = time.monotonic()
     procs = [subprocess.Popen([sys.executable, "-c", c], stderr=subprocess.PIPE, text=True) for c in WARM]
     failed = [err for p in procs for err in [p.communicate()[1]] if p.returncode != 0]
-    took = time.monotonic() - t0
+    return time.monotonic() - t0, failed
+
+
+def pytest_configure(config):
+    import sys
+
+    if hasattr(config, "workerinput") or config.option.collectonly:
+        return  # a worker, or nothing to run
+    took, failed = warm()
     if took > 5 or failed:  # said only when it compiled, or failed (the tests will show why)
         why = f"; failed: {failed[0][-300:]}" if failed else ""
         sys.stderr.write(f"kernel cache warmed in {took:.0f} s{why}\n")
